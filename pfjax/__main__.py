@@ -1,0 +1,5 @@
+import sys
+
+from pfjax.cli import main
+
+sys.exit(main())

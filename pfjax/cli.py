@@ -1,0 +1,64 @@
+"""`pfjax` command line: one subcommand per job, each in the module that owns it.
+
+Each command module exposes ``add_arguments(parser)`` and ``run(args) -> int`` and keeps
+heavy imports (JAX) inside ``run`` so ``pfjax --help`` stays fast.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from pfjax.errors import DatasetError
+
+# name -> (module, one-line help)
+COMMANDS = {
+    "demo": ("pfjax.demo", "generate a small synthetic world, track it with the shipped model, evaluate, and draw it"),
+    "world": ("pfjax.world.cli", "write the synthetic nuScenes-format world (tables + camera JPEGs)"),
+    "data": ("pfjax.data.cli", "inspect a nuScenes-format dataset ('pfjax data check')"),
+    "track": ("pfjax.tracker.cli", "run the tracker over a split and write a nuScenes tracking submission"),
+    "train": ("pfjax.train.cli", "train PF-Track (stage f1 detector, then f3 tracker)"),
+    "eval": ("pfjax.eval.cli", "nuScenes tracking / detection / forecasting metrics of a results file"),
+    "bench": ("pfjax.bench", "measure tracker throughput, compile time, memory and FLOPs"),
+    "viz": ("pfjax.viz", "draw camera views and a bird's-eye view of a results file"),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="pfjax",
+        description="PF-Track in JAX: end-to-end multi-camera 3-D multi-object tracking on nuScenes-format data.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (module_name, help_text) in COMMANDS.items():
+        try:
+            module = importlib.import_module(module_name)
+        except ModuleNotFoundError as e:
+            if e.name and e.name.startswith("pfjax"):
+                continue  # command not built yet
+            raise
+        p = sub.add_parser(name, help=help_text, description=(module.__doc__ or help_text).strip(),
+                           formatter_class=argparse.RawDescriptionHelpFormatter)
+        module.add_arguments(p)
+        p.set_defaults(_run=module.run)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if getattr(args, "_run", None) is None:
+        parser.print_help()
+        return 2
+    try:
+        return int(args._run(args) or 0)
+    except DatasetError as e:
+        print(f"pfjax {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"pfjax {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
