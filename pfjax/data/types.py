@@ -33,6 +33,9 @@ class SceneData:
     gt_num_radar_pts: np.ndarray   # [T, G] int32
     gt_tokens: np.ndarray          # [T, G] object: sample_annotation token ('' padding)
     instance_tokens: list          # [num instances] str, index = gt_ids value
+    # Appended by the loader (data/): defaults keep older constructors working.
+    gt_velocity_valid: np.ndarray | None = None  # [T, G] bool, devkit box_velocity was finite (else velocity 0)
+    gt_dropped: int = 0            # GT boxes left out because a frame had more than G (the farthest go)
 
     @property
     def num_frames(self) -> int:

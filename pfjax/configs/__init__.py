@@ -1,0 +1,186 @@
+"""Configs as code: ``get_config(name)`` -> frozen ``Config`` (see base.py for every field).
+
+=============  ===========================================================================
+name           what it is for
+=============  ===========================================================================
+tiny           tests: 2 cameras at 64x32, C=32, 16 queries, 12 slots; traces/runs in seconds
+cpu_default    the model trainable on this 2-core CPU in a few hours (see its docstring)
+paper_s        PF-Track-S: 800x320, VoVNetV2-99, 500 queries, 256-d, 6 decoder layers
+paper_f        PF-Track-F: 1600x640, otherwise paper_s (max_age 6, PFTRACK.md §4)
+=============  ===========================================================================
+
+``get_config("cpu_default:max_age=3,extension=False")`` applies overrides to the tracker or
+model section (whichever has the field); values are parsed as Python literals.
+"""
+from __future__ import annotations
+
+import ast
+import dataclasses
+
+from pfjax.configs.base import BackboneConfig, Config, ModelConfig, TrackerConfig, TrainConfig
+
+
+def tiny() -> Config:
+    """Test shapes: every code path, seconds to trace; not meant to learn anything."""
+    return Config(
+        name="tiny",
+        model=ModelConfig(
+            num_cameras=2, image_size=(64, 32), embed_dim=32, num_heads=4, ffn_dim=64,
+            dropout=0.1, num_decoder_layers=2, num_queries=16, depth_bins=8, hist_len=3,
+            fut_len=4, num_cross_frame_layers=1, num_cross_object_layers=1, num_motion_layers=1,
+            motion_dim=16, motion_ffn_dim=32,
+            backbone=BackboneConfig(name="small_cnn", widths=(8, 8, 16, 16), blocks=(0, 0, 0, 0),
+                                    out_channels=32),
+        ),
+        tracker=TrackerConfig(num_slots=12, max_age=3, max_outputs=150),
+    )
+
+
+def cpu_default() -> Config:
+    """The CPU default: 6 cameras at 352x128 (stride 16 -> 22x8 tokens each, 1056 keys),
+    C=128 (4 heads of 32), FFN 512, 3 decoder layers, 150 detection queries, 96 track slots,
+    32 depth bins, hist_len 3, fut_len 8, max_age 7.
+
+    Why: on 2 CPU cores the budget for ~20 frames/s is ~2-3 GFLOP per frame. 352x128 keeps the
+    nuScenes 1600x900 aspect after the usual crop and ~2.2 px per metre at 20 m for a car;
+    the cost splits roughly backbone 1/3 (6 images of a 4-stage 24-128 channel CNN), decoder
+    1/2 (150+96 queries x 1056 keys), past/future reasoning the rest. 150 queries and 96
+    slots are >2x the objects a synthetic (or nuScenes) frame holds in range; 3 layers and
+    32 bins halve the paper's decoder/PE cost with the smallest loss in PETR's ablations.
+    """
+    return Config(
+        name="cpu_default",
+        model=ModelConfig(
+            num_cameras=6, image_size=(352, 128), embed_dim=128, num_heads=4, ffn_dim=512,
+            dropout=0.1, num_decoder_layers=3, num_queries=150, depth_bins=32, hist_len=3,
+            fut_len=8, num_cross_frame_layers=1, num_cross_object_layers=1, num_motion_layers=1,
+            motion_dim=64, motion_ffn_dim=256,
+            backbone=BackboneConfig(name="small_cnn", widths=(24, 48, 96, 128), blocks=(0, 1, 1, 1),
+                                    out_channels=128),
+        ),
+        tracker=TrackerConfig(num_slots=96, max_age=7),
+    )
+
+
+def paper_s() -> Config:
+    """PF-Track-S (paper Tab. 1 small-res): 800x320, VoVNetV2-99 + C4/C5 FPN, 500 queries."""
+    return Config(
+        name="paper_s",
+        model=ModelConfig(
+            num_cameras=6, image_size=(800, 320), embed_dim=256, num_heads=8, ffn_dim=2048,
+            num_decoder_layers=6, num_queries=500, depth_bins=64, hist_len=3, fut_len=8,
+            backbone=BackboneConfig(name="vovnet99", out_channels=256),
+        ),
+        tracker=TrackerConfig(num_slots=300, max_age=7),
+    )
+
+
+def paper_f() -> Config:
+    """PF-Track-F (full-res): 1600x640, otherwise paper_s; max_age 6 (PFTRACK.md §4)."""
+    cfg = paper_s()
+    return cfg.replace(name="paper_f", model=cfg.model.replace(image_size=(1600, 640)),
+                       tracker=cfg.tracker.replace(max_age=6))
+
+
+def paper_s_r50() -> Config:
+    """paper_s with the ResNet-50 backbone (PETR's R50 variant)."""
+    cfg = paper_s()
+    return cfg.replace(name="paper_s_r50", model=cfg.model.replace(
+        backbone=BackboneConfig(name="resnet50", out_channels=256)))
+
+
+CONFIGS = {"tiny": tiny, "cpu_default": cpu_default, "paper_s": paper_s, "paper_f": paper_f,
+           "paper_s_r50": paper_s_r50}
+
+
+# ---------------------------------------------------------------------------------------
+# Training stages (PFTRACK.md §6; owned by pfjax/train). f1: single-frame detector, all
+# queries fresh; f3: 3-frame clips (the tracker), initialised from an f1 checkpoint:
+#   pfjax train --config f1 --dataroot D --workdir runs/f1
+#   pfjax train --config f3 --dataroot D --workdir runs/f3 --init runs/f1
+# ---------------------------------------------------------------------------------------
+def _stage(base, stage: str, **train) -> Config:
+    cfg = base()
+    clip_len = 1 if stage == "f1" else 3
+    return cfg.replace(name=f"{cfg.name}_{stage}" if cfg.name != "cpu_default" else stage,
+                       train=cfg.train.replace(stage=stage, clip_len=clip_len, **train))
+
+
+def f1() -> Config:
+    """CPU default detector stage: cpu_default model, 1-frame clips, B=2, 4000 steps."""
+    return _stage(cpu_default, "f1", batch_size=2, total_steps=4000, resize_range=(1.0, 1.1),
+                  checkpoint_every=200)
+
+
+def f3() -> Config:
+    """CPU default tracker stage: cpu_default model, 3-frame clips, B=2, 2000 steps, --init f1."""
+    return _stage(cpu_default, "f3", batch_size=2, total_steps=2000, resize_range=(1.0, 1.1),
+                  checkpoint_every=100)
+
+
+def tiny_f1() -> Config:
+    """Test stage: the tiny model, 1-frame clips, B=2, no warmup; runs in seconds per step."""
+    return _stage(tiny, "f1", batch_size=2, total_steps=200, warmup_steps=0, lr=1e-3, gt_capacity=16,
+                  checkpoint_every=10)
+
+
+def tiny_f3() -> Config:
+    """Test stage: the tiny model, 3-frame clips, B=2, no warmup."""
+    return _stage(tiny, "f3", batch_size=2, total_steps=200, warmup_steps=0, lr=1e-3, gt_capacity=16,
+                  checkpoint_every=10)
+
+
+def paper_s_f1() -> Config:
+    """PF-Track-S detector stage (8 GPUs x 1 clip in the paper; here B=8 global), GridMask 0.7."""
+    return _stage(paper_s, "f1", batch_size=8, total_steps=24 * 3500, resize_range=(1.0, 1.15),
+                  gridmask_prob=0.7, gt_capacity=128, checkpoint_every=1000)
+
+
+def paper_s_f3() -> Config:
+    """PF-Track-S tracker stage, --init paper_s_f1."""
+    return _stage(paper_s, "f3", batch_size=8, total_steps=12 * 3500, resize_range=(1.0, 1.15),
+                  gridmask_prob=0.7, gt_capacity=128, checkpoint_every=1000)
+
+
+CONFIGS.update(f1=f1, f3=f3, tiny_f1=tiny_f1, tiny_f3=tiny_f3, paper_s_f1=paper_s_f1, paper_s_f3=paper_s_f3)
+
+def override(cfg: Config, **kw) -> Config:
+    """Set fields by name in whichever section (tracker, model, backbone, train, top) has them."""
+    sections = {"tracker": cfg.tracker, "model": cfg.model, "train": cfg.train}
+    top = {}
+    for key, value in kw.items():
+        for sec_name, sec in sections.items():
+            if key in {f.name for f in dataclasses.fields(sec)}:
+                sections[sec_name] = sec.replace(**{key: value})
+                break
+        else:
+            if key in {f.name for f in dataclasses.fields(cfg.model.backbone)}:
+                sections["model"] = sections["model"].replace(
+                    backbone=sections["model"].backbone.replace(**{key: value}))
+            elif key in {f.name for f in dataclasses.fields(cfg)}:
+                top[key] = value
+            else:
+                raise KeyError(f"unknown config field {key!r}")
+    return cfg.replace(**sections, **top)
+
+
+def get_config(name: str) -> Config:
+    """``name`` or ``name:field=value,field=value``."""
+    base, _, rest = name.partition(":")
+    if base not in CONFIGS:
+        raise KeyError(f"unknown config {base!r}; known: {', '.join(CONFIGS)}")
+    cfg = CONFIGS[base]()
+    if rest:
+        kw = {}
+        for item in rest.split(","):
+            k, _, v = item.partition("=")
+            try:
+                kw[k.strip()] = ast.literal_eval(v.strip())
+            except (ValueError, SyntaxError):
+                kw[k.strip()] = v.strip()
+        cfg = override(cfg, **kw)
+    return cfg
+
+
+__all__ = ["Config", "ModelConfig", "TrackerConfig", "TrainConfig", "BackboneConfig",
+           "get_config", "override", "CONFIGS"]

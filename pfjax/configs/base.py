@@ -1,0 +1,130 @@
+"""Config dataclasses: every PF-Track setting and every ablation of the paper is a field.
+
+Configs are frozen (hashable) dataclasses, so a whole ``Config`` can be a static argument
+of ``jax.jit``. Derive variants with ``cfg.replace(...)`` / ``dataclasses.replace``::
+
+    cfg = get_config("tiny")
+    cfg = cfg.replace(tracker=cfg.tracker.replace(max_age=3))
+
+Sections: ``model`` (architecture, PFTRACK.md §2-4), ``tracker`` (life cycle and
+propagation, §4-5), ``train`` (owned by the training code, §6: it adds its fields there).
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Optional
+
+from pfjax.classes import PC_RANGE, POSITION_RANGE, TRACKING_LABELS
+
+
+class _Replace:
+    def replace(self, **kw):
+        return dataclasses.replace(self, **kw)
+
+    def to_dict(self):
+        return dataclasses.asdict(self)
+
+
+@dataclasses.dataclass(frozen=True)
+class BackboneConfig(_Replace):
+    name: str = "small_cnn"            # small_cnn | resnet50 | vovnet99
+    widths: tuple = (16, 32, 48, 64)   # small_cnn stage widths (strides 2, 4, 8, 16)
+    blocks: tuple = (1, 1, 1, 1)       # small_cnn extra 3x3 convs per stage
+    out_channels: int = 64             # neck output (= model dim C after input projection)
+    dtype: str = "float32"
+
+
+@dataclasses.dataclass(frozen=True)
+class ModelConfig(_Replace):
+    # Inputs.
+    num_cameras: int = 6
+    image_size: tuple = (352, 128)     # (W, H) per camera, after the loader's resize/crop
+    stride: int = 16
+    # Transformer sizes.
+    embed_dim: int = 256               # C
+    num_heads: int = 8
+    ffn_dim: int = 2048
+    dropout: float = 0.1
+    num_decoder_layers: int = 6
+    num_queries: int = 500             # M fresh detection queries per frame
+    num_classes: int = 10
+    # PETR 3-D position embedding (§2).
+    depth_bins: int = 64
+    depth_start: float = 1.0
+    depth_max: float = 61.2
+    pc_range: tuple = PC_RANGE
+    position_range: tuple = POSITION_RANGE
+    # Past reasoning (§3).
+    hist_len: int = 3
+    query_refinement: bool = True      # QR: cross-frame + cross-object attention
+    cross_frame: bool = True
+    cross_object: bool = True
+    num_cross_frame_layers: int = 2
+    num_cross_object_layers: int = 2
+    track_refinement: bool = True      # TR: refined cls/reg heads (off: decoder last layer)
+    # Future reasoning (§4).
+    prediction: bool = True            # motion head; off = velocity propagation ("Velo Prop")
+    fut_len: int = 8
+    num_motion_layers: int = 2
+    motion_dim: int = 0                # width of the motion head (0 = embed_dim)
+    motion_ffn_dim: int = 0            # its FFN width (0 = ffn_dim)
+    frame_dt: float = 0.5              # s between keyframes (2 Hz), for velocity propagation
+    backbone: BackboneConfig = BackboneConfig()
+
+
+@dataclasses.dataclass(frozen=True)
+class TrackerConfig(_Replace):
+    num_slots: int = 300               # K track slots (static capacity)
+    record_threshold: float = 0.4      # birth / confident-frame threshold (§4-5)
+    extension: bool = True             # track extension (paper Alg. B)
+    max_age: int = 7                   # consecutive misses until death (< fut_len)
+    emit_extended: bool = True         # output extended (low-score) tracks too
+    output_threshold: float = 0.2      # min score of an emitted box
+    max_outputs: int = 150             # K_out boxes per frame
+    output_range: float = 61.2         # |cx|, |cy| limit of emitted boxes, metres
+    class_filter: bool = True          # only the 7 tracking classes live and are emitted
+    tracking_labels: tuple = TRACKING_LABELS
+    ego_rotate: bool = True            # rotate yaw/velocity/stored motion by ego motion (§4 option)
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig(_Replace):
+    """Training-stage settings; the training code (pfjax/train) owns and extends this section."""
+    stage: str = "f3"                  # f1 (single-frame detector) | f3 (3-frame clips)
+    clip_len: int = 3                  # frames per clip (f1: 1)
+    batch_size: int = 2                # B clips per step (global, over all devices)
+    total_steps: int = 2000            # schedule length; `pfjax train --steps` overrides
+    split: str = "train"
+    gt_capacity: int = 64              # G GT slots per frame asked of the loader (matching is Q x G)
+    # Optimiser (§6).
+    lr: float = 2e-4
+    weight_decay: float = 0.01
+    backbone_lr_mult: float = 0.1
+    warmup_steps: int = 500
+    grad_clip: float = 35.0
+    # Matching and losses (§6).
+    matcher: str = "hungarian"         # pfjax.train.matching.MATCHERS
+    cls_weight: float = 2.0            # focal, in the cost and the loss
+    l1_weight: float = 0.25
+    code_weights: tuple = (1.0,) * 8 + (0.2, 0.2)
+    focal_alpha: float = 0.25
+    focal_gamma: float = 2.0
+    motion_weight: float = 0.5         # lambda_f
+    # Augmentation, one per clip (§6).
+    resize_range: tuple = (1.0, 1.0)   # random scale of the loader's image before the crop
+    gridmask_prob: float = 0.0         # GridMask probability (paper 0.7)
+    # Bookkeeping.
+    checkpoint_every: int = 100
+    keep_checkpoints: int = 3
+    log_every: int = 1
+    extra: tuple = ()                  # free (key, value) pairs until fields are added
+
+
+@dataclasses.dataclass(frozen=True)
+class Config(_Replace):
+    name: str = "base"
+    model: ModelConfig = ModelConfig()
+    tracker: TrackerConfig = TrackerConfig()
+    train: TrainConfig = TrainConfig()
+    seed: int = 0
+    note: Optional[str] = None

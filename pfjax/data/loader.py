@@ -1,0 +1,267 @@
+"""nuScenes-format DATAROOT -> list of :class:`SceneData` (fixed-shape per-scene arrays).
+
+    scenes = load_scenes("/data/nuscenes", "v1.0-trainval", "val")
+
+Per keyframe: the cameras' images resized + bottom-cropped like PF-Track, each camera's
+lidar2img after that, l2g, timestamp; GT boxes of the 10 detection classes in that frame's
+LiDAR coordinates (box code of PFTRACK.md §1), velocity as the devkit's ``box_velocity``
+rotated into the LiDAR frame (z velocity zeroed first, as mmdet3d does; an undefined velocity
+-- a lone annotation, or neighbours more than 1.5 s (centred: 3 s) apart -- becomes 0 with ``gt_velocity_valid`` False,
+mmdet3d's NaN -> 0 rule), stable instance ids, future centres of up to ``future_len``
+keyframes (same instance, frame-t LiDAR coordinates) with a mask, visibility and point counts.
+GT boxes of all point counts are kept (evaluation drops empty ones; training may too).
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from pfjax.classes import CAMERAS, DETECTION_CLASSES, category_to_detection_name
+from pfjax.data import validate as V
+from pfjax.data.cache import ImageCache, config_hash, default_cache_dir, sources_hash
+from pfjax.data.calib import lidar_to_global, lidar_to_image, resize_crop
+from pfjax.data.images import decode_all, image_size
+from pfjax.data.scene import annotation_neighbours, keyframe_sample_data, scene_samples
+from pfjax.data.tables import Tables
+from pfjax.data.types import SceneData
+from pfjax.errors import DatasetError
+from pfjax.geometry import encode_boxes, invert_transform, quaternion_to_matrix
+
+LIDAR = "LIDAR_TOP"
+OFFICIAL_SPLITS = Path(__file__).resolve().parent.parent / "world" / "nuscenes_splits.json"
+
+
+@dataclasses.dataclass(frozen=True)
+class LoaderConfig:
+    """How scenes become arrays. Defaults = PF-Track-S on nuScenes (1600x900 -> x0.5 -> bottom
+    800x320). For the world at its default 640x360, ``final_size=(640, 256)`` keeps the same
+    fraction of rows without resizing. The image cache holds W*H*3 bytes per camera image
+    (800x320: 0.77 MB, i.e. 4.6 MB per six-camera keyframe), one file per scene and config."""
+
+    final_size: tuple = (800, 320)      # (W, H) of every image after resize + crop (PF-Track-S)
+    resize_scale: float | None = None   # resize factor; None: max(fH/H, fW/W) (PF-Track test-time)
+    cameras: tuple = CAMERAS            # channels stacked, in this order
+    gt_capacity: int = 256              # G: GT slots per frame; extra boxes: the farthest dropped, warned
+    future_len: int = 12                # F: future keyframes per GT box
+    velocity_max_time_diff: float = 1.5  # devkit box_velocity's max_time_diff (s)
+    cache: bool = True                  # cache decoded images on disk
+    cache_dir: str | None = None        # None: $PFJAX_CACHE_DIR or ~/.cache/pfjax/images
+    mmap: bool = True                   # cached images come back as read-only memory maps
+    num_workers: int | None = None      # image decoding threads; None: min(8, cpus)
+
+    def __post_init__(self):
+        w, h = self.final_size
+        if not (int(w) == w > 0 and int(h) == h > 0):
+            raise ValueError(f"final_size must be two positive integers (W, H), got {self.final_size}")
+        if self.resize_scale is not None and not self.resize_scale > 0:
+            raise ValueError(f"resize_scale must be > 0 or None, got {self.resize_scale}")
+        if self.gt_capacity < 1 or self.future_len < 0:
+            raise ValueError(f"need gt_capacity >= 1 and future_len >= 0, got {self.gt_capacity}, {self.future_len}")
+        if not self.cameras:
+            raise ValueError("cameras must name at least one channel")
+
+    def preprocess_key(self) -> dict:
+        return dict(final_size=list(self.final_size), resize_scale=self.resize_scale, method="pil-draft-bilinear")
+
+
+def split_scene_names(tables: Tables, split: str) -> list[str]:
+    """Scene names of ``split`` present in the scene table, in table order.
+
+    'all': every scene; otherwise DATAROOT/splits.json when it has the split, else the official
+    nuScenes lists (train, val, test, mini_train, mini_val).
+    """
+    names = [rec["name"] for rec in tables.tables["scene"].values()]
+    if split == "all":
+        chosen, source = names, tables.file("scene")
+    else:
+        source = None
+        local = tables.root / "splits.json"
+        for path in (local, OFFICIAL_SPLITS):
+            if not path.exists():
+                continue
+            try:
+                lists = json.loads(path.read_text())
+            except (OSError, json.JSONDecodeError) as e:
+                raise DatasetError("invalid splits file", file=str(path), field="json", value=str(e)) from None
+            if isinstance(lists, dict) and split in lists:
+                wanted, source = set(lists[split]), str(path)
+                break
+        if source is None:
+            raise DatasetError("unknown split (use train, val, test, mini_train, mini_val or all)",
+                               file=str(local), field="split", value=split)
+        chosen = [n for n in names if n in wanted]
+    if not chosen:
+        raise DatasetError("split selects no scene of this dataset", file=source, field="split", value=split)
+    return chosen
+
+
+def load_scenes(dataroot, version: str, split: str, cfg: LoaderConfig | None = None,
+                progress: bool = True) -> list[SceneData]:
+    """Every scene of ``split`` as a SceneData; bad data raises one DatasetError."""
+    cfg = cfg or LoaderConfig()
+    tables = Tables(dataroot, version)
+    names = split_scene_names(tables, split)
+    by_name = tables.scenes_by_name()
+    cache = ImageCache(cfg.cache_dir or default_cache_dir()) if cfg.cache else None
+    it = names
+    if progress:
+        from tqdm import tqdm
+        it = tqdm(names, desc=f"load {split}", unit="scene")
+    return [load_scene(tables, by_name[n], cfg, cache) for n in it]
+
+
+def load_scene(tables: Tables, scene: dict, cfg: LoaderConfig, cache: ImageCache | None) -> SceneData:
+    samples = scene_samples(tables, scene)
+    T, N, G, F = len(samples), len(cfg.cameras), cfg.gt_capacity, cfg.future_len
+    f_cs, f_ep = tables.file("calibrated_sensor"), tables.file("ego_pose")
+    l2g = np.zeros((T, 4, 4))
+    lidar2img = np.zeros((T, N, 4, 4))
+    jobs = []
+    for t, sample in enumerate(samples):
+        sds = keyframe_sample_data(tables, sample, (LIDAR,) + tuple(cfg.cameras))
+        lid = sds[LIDAR]
+        l_cs = _checked(tables, "calibrated_sensor", lid["calibrated_sensor_token"], lid, f_cs)
+        l_ep = _checked(tables, "ego_pose", lid["ego_pose_token"], lid, f_ep)
+        l2g[t] = lidar_to_global(l_cs, l_ep)
+        for n, ch in enumerate(cfg.cameras):
+            sd = sds[ch]
+            cs = _checked(tables, "calibrated_sensor", sd["calibrated_sensor_token"], sd, f_cs, camera=True)
+            ep = _checked(tables, "ego_pose", sd["ego_pose_token"], sd, f_ep)
+            path = V.safe_path(tables.root, sd["filename"], tables.file("sample_data"), sd["token"])
+            wh = (sd.get("width") or 0, sd.get("height") or 0)
+            if not (wh[0] > 0 and wh[1] > 0):
+                wh = image_size(path, tables.file("sample_data"), sd["token"], sd["filename"])
+            _, _, aug = resize_crop(wh[0], wh[1], cfg.final_size, cfg.resize_scale)
+            lidar2img[t, n] = lidar_to_image(l2g[t], cs, ep, aug)
+            jobs.append(dict(path=path, file=tables.file("sample_data"), token=sd["token"],
+                             filename=sd["filename"], expect_wh=wh))
+    gt = _ground_truth(tables, samples, l2g, G, F, cfg.velocity_max_time_diff)
+    images = _images(tables, scene, jobs, cfg, cache).reshape(T, N, cfg.final_size[1], cfg.final_size[0], 3)
+    if gt["dropped"]:
+        warnings.warn(f"scene {scene['name']}: {gt['dropped']} GT boxes beyond gt_capacity={G} dropped "
+                      "(farthest first)", stacklevel=3)
+    return SceneData(
+        name=scene["name"], token=scene["token"], sample_tokens=[s["token"] for s in samples],
+        camera_names=tuple(cfg.cameras), images=images, lidar2img=lidar2img.astype(np.float32), l2g=l2g,
+        timestamp=np.array([s["timestamp"] for s in samples], np.float64) * 1e-6,
+        gt_boxes=gt["boxes"], gt_labels=gt["labels"], gt_ids=gt["ids"], gt_mask=gt["mask"],
+        gt_future=gt["future"], gt_future_mask=gt["future_mask"], gt_visibility=gt["visibility"],
+        gt_num_lidar_pts=gt["lidar_pts"], gt_num_radar_pts=gt["radar_pts"], gt_tokens=gt["tokens"],
+        instance_tokens=gt["instances"], gt_velocity_valid=gt["velocity_valid"], gt_dropped=gt["dropped"])
+
+
+def _checked(tables: Tables, table: str, token: str, sd: dict, file: str, camera: bool = False) -> dict:
+    field = "calibrated_sensor_token" if table == "calibrated_sensor" else "ego_pose_token"
+    rec = tables.get(table, token, referrer="sample_data", ref_token=sd["token"], ref_field=field)
+    V.pose(rec, file)
+    if camera:
+        V.intrinsic(rec, file)
+    return rec
+
+
+def _images(tables, scene, jobs, cfg, cache) -> np.ndarray:
+    """[T*N, fH, fW, 3] uint8: from the cache when its key matches, else decoded (into the cache)."""
+    shape = (len(jobs), cfg.final_size[1], cfg.final_size[0], 3)
+    if cache is None:
+        return decode_all(jobs, cfg.final_size, cfg.resize_scale, cfg.num_workers)
+    names = [j["filename"] for j in jobs]
+    path = cache.path(scene["token"], config_hash(cfg.preprocess_key()), sources_hash(tables.root, names))
+    arr = cache.load(path, cfg.mmap)
+    if arr is not None and arr.shape == shape:
+        return arr
+    with cache.writing(path, shape) as out:
+        decode_all(jobs, cfg.final_size, cfg.resize_scale, cfg.num_workers, out=out)
+    return cache.load(path, cfg.mmap)
+
+
+def _ground_truth(tables: Tables, samples: list, l2g: np.ndarray, G: int, F: int, max_dt: float) -> dict:
+    T = len(samples)
+    f_ann = tables.file("sample_annotation")
+    g2l = invert_transform(l2g)
+    instances: dict[str, int] = {}
+    frames = []  # per frame: list of (ann, label, instance index, global centre)
+    for sample in samples:
+        rows = []
+        for ann in tables.anns_of_sample.get(sample["token"], []):
+            label = category_to_detection_name(tables.category_name(ann))
+            if label is None:
+                continue
+            V.annotation(ann, f_ann)
+            inst = instances.setdefault(ann["instance_token"], len(instances))
+            rows.append((ann, DETECTION_CLASSES.index(label), inst))
+        frames.append(rows)
+    centre_at = [{inst: np.asarray(a["translation"], np.float64) for a, _, inst in rows} for rows in frames]
+
+    out = dict(boxes=np.zeros((T, G, 10), np.float32), labels=np.full((T, G), -1, np.int32),
+               ids=np.full((T, G), -1, np.int32), mask=np.zeros((T, G), bool),
+               future=np.zeros((T, G, F, 2), np.float32), future_mask=np.zeros((T, G, F), bool),
+               visibility=np.zeros((T, G), np.int32), lidar_pts=np.zeros((T, G), np.int32),
+               radar_pts=np.zeros((T, G), np.int32), tokens=np.full((T, G), "", object),
+               velocity_valid=np.zeros((T, G), bool), dropped=0, instances=list(instances))
+    for t, rows in enumerate(frames):
+        if not rows:
+            continue
+        r_g2l = g2l[t, :3, :3]
+        centre = np.stack([np.asarray(a["translation"], np.float64) for a, _, _ in rows]) @ r_g2l.T + g2l[t, :3, 3]
+        if len(rows) > G:
+            keep = np.sort(np.argsort(np.hypot(centre[:, 0], centre[:, 1]), kind="stable")[:G])
+            out["dropped"] += len(rows) - G
+            rows, centre = [rows[i] for i in keep], centre[keep]
+        rot = r_g2l @ quaternion_to_matrix(np.array([a["rotation"] for a, _, _ in rows], np.float64))
+        yaw = np.arctan2(rot[:, 1, 0], rot[:, 0, 0])
+        vel_g = np.stack([box_velocity(tables, a, max_dt) for a, _, _ in rows])
+        valid = np.isfinite(vel_g).all(-1)
+        vel_g = np.where(valid[:, None], vel_g, 0.0) * np.array([1.0, 1.0, 0.0])
+        vel = vel_g @ r_g2l.T
+        size = np.array([a["size"] for a, _, _ in rows], np.float64)
+        k = len(rows)
+        out["boxes"][t, :k] = encode_boxes(centre, size, yaw, vel[:, :2])
+        out["labels"][t, :k] = [lab for _, lab, _ in rows]
+        out["ids"][t, :k] = [inst for _, _, inst in rows]
+        out["mask"][t, :k] = True
+        out["velocity_valid"][t, :k] = valid
+        for g, (a, _, inst) in enumerate(rows):
+            out["tokens"][t, g] = a["token"]
+            out["visibility"][t, g] = _visibility(tables, a)
+            out["lidar_pts"][t, g] = V.integer(a, "num_lidar_pts", f_ann, 0)
+            out["radar_pts"][t, g] = V.integer(a, "num_radar_pts", f_ann, 0)
+        for j in range(min(F, T - 1 - t)):  # future centres: the same instance j + 1 keyframes later
+            later = centre_at[t + 1 + j]
+            slots = [g for g, (_, _, inst) in enumerate(rows) if inst in later]
+            if slots:
+                pts = np.stack([later[rows[g][2]] for g in slots])
+                out["future"][t, slots, j] = (pts @ r_g2l.T + g2l[t, :3, 3])[:, :2]
+                out["future_mask"][t, slots, j] = True
+    return out
+
+
+def _visibility(tables: Tables, ann: dict) -> int:
+    """nuScenes visibility token '1'..'4' (or a visibility record's level 'v0-40'...) -> 1..4, else 0."""
+    tok = ann.get("visibility_token")
+    if isinstance(tok, str) and tok.isdigit():
+        return int(tok)
+    rec = tables.tables.get("visibility", {}).get(tok) if isinstance(tok, str) else None
+    levels = {"v0-40": 1, "v40-60": 2, "v60-80": 3, "v80-100": 4}
+    return levels.get(rec.get("level"), 0) if rec else 0
+
+
+def box_velocity(tables: Tables, ann: dict, max_time_diff: float = 1.5) -> np.ndarray:
+    """The devkit's ``NuScenes.box_velocity``: global (vx, vy, vz) m/s, NaN when undefined."""
+    prev, nxt = annotation_neighbours(tables, ann)
+    if prev is None and nxt is None:
+        return np.full(3, np.nan)
+    first, last = prev or ann, nxt or ann
+    t_first = 1e-6 * tables.get("sample", first["sample_token"], referrer="sample_annotation",
+                                ref_token=first["token"], ref_field="sample_token")["timestamp"]
+    t_last = 1e-6 * tables.get("sample", last["sample_token"], referrer="sample_annotation",
+                               ref_token=last["token"], ref_field="sample_token")["timestamp"]
+    dt = t_last - t_first
+    if prev is not None and nxt is not None:
+        max_time_diff *= 2
+    if dt > max_time_diff or dt <= 0:
+        return np.full(3, np.nan)
+    return (np.asarray(last["translation"], np.float64) - np.asarray(first["translation"], np.float64)) / dt

@@ -1,0 +1,149 @@
+"""Backbone + neck: images of all cameras -> one stride-16 feature map each (PFTRACK.md §2).
+
+* ``SmallCNN``: the CPU default, four stride-2 stages (GroupNorm, ReLU, optional residual
+  3x3 blocks) and a 1x1 projection to C.
+* ``ResNet50``: bottleneck stages [3, 4, 6, 3]; neck fuses C4 (1024) with upsampled C5 (2048).
+* ``VoVNet99``: VoVNetV2-99 shapes (OSA modules, 5 layers each, stage channels
+  [128, 160, 192, 224] -> [256, 512, 768, 1024], blocks [1, 3, 9, 3], eSE, identity
+  residuals); neck fuses C4 (768) with upsampled C5 (1024), as the paper's FPN.
+
+The pretrained nets use frozen batch norm, here a per-channel affine (``FrozenBN``).
+"""
+from __future__ import annotations
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+IMAGE_MEAN = jnp.array([123.675, 116.28, 103.53], jnp.float32)
+IMAGE_STD = jnp.array([58.395, 57.12, 57.375], jnp.float32)
+
+
+def normalize_images(images):
+    """uint8 [..., H, W, 3] -> float32 standardised."""
+    return (images.astype(jnp.float32) - IMAGE_MEAN) / IMAGE_STD
+
+
+class FrozenBN(nn.Module):
+    """Inference-mode batch norm: per-channel scale and bias."""
+
+    @nn.compact
+    def __call__(self, x):
+        c = x.shape[-1]
+        scale = self.param("scale", nn.initializers.ones, (c,))
+        bias = self.param("bias", nn.initializers.zeros, (c,))
+        return x * scale + bias
+
+
+def conv_bn(x, ch, k=3, s=1, relu=True, name=None, groups=1):
+    x = nn.Conv(ch, (k, k), strides=(s, s), padding=k // 2, use_bias=False,
+                feature_group_count=groups, name=None if name is None else name + "_conv")(x)
+    x = FrozenBN(name=None if name is None else name + "_bn")(x)
+    return nn.relu(x) if relu else x
+
+
+def max_pool(x, k=3, s=2):
+    return nn.max_pool(x, (k, k), strides=(s, s), padding="SAME")
+
+
+def fpn_fuse(c4, c5, out_ch):
+    """C5 upsampled x2 and fused with C4 -> stride-16 map of ``out_ch`` channels."""
+    l4 = nn.Conv(out_ch, (1, 1), name="lateral4")(c4)
+    l5 = nn.Conv(out_ch, (1, 1), name="lateral5")(c5)
+    n, h, w, c = l5.shape
+    up = jax.image.resize(l5, (n, h * 2, w * 2, c), "nearest")[:, : l4.shape[1], : l4.shape[2]]
+    return nn.Conv(out_ch, (3, 3), padding=1, name="fpn_out")(l4 + up)
+
+
+class SmallCNN(nn.Module):
+    widths: tuple
+    blocks: tuple
+    out_channels: int
+
+    @nn.compact
+    def __call__(self, x):
+        for i, (w, b) in enumerate(zip(self.widths, self.blocks)):
+            x = nn.Conv(w, (3, 3), strides=(2, 2), padding=1, name=f"down{i}")(x)
+            x = nn.relu(nn.GroupNorm(num_groups=min(8, w), name=f"gn{i}")(x))
+            for j in range(b):
+                y = nn.Conv(w, (3, 3), padding=1, name=f"res{i}_{j}")(x)
+                x = nn.relu(x + nn.GroupNorm(num_groups=min(8, w), name=f"gn{i}_{j}")(y))
+        return nn.Dense(self.out_channels, name="proj")(x)
+
+
+class Bottleneck(nn.Module):
+    width: int
+    stride: int
+
+    @nn.compact
+    def __call__(self, x):
+        out = self.width * 4
+        y = conv_bn(x, self.width, 1, name="a")
+        y = conv_bn(y, self.width, 3, self.stride, name="b")
+        y = conv_bn(y, out, 1, relu=False, name="c")
+        if x.shape[-1] != out or self.stride != 1:
+            x = conv_bn(x, out, 1, self.stride, relu=False, name="down")
+        return nn.relu(x + y)
+
+
+class ResNet50(nn.Module):
+    out_channels: int = 256
+
+    @nn.compact
+    def __call__(self, x):
+        x = max_pool(conv_bn(x, 64, 7, 2, name="stem"))
+        feats = []
+        for i, (n, w) in enumerate(zip((3, 4, 6, 3), (64, 128, 256, 512))):
+            for j in range(n):
+                x = Bottleneck(w, 2 if (j == 0 and i > 0) else 1, name=f"layer{i + 1}_{j}")(x)
+            feats.append(x)
+        return fpn_fuse(feats[2], feats[3], self.out_channels)
+
+
+class OSABlock(nn.Module):
+    """One-shot aggregation: 5 sequential 3x3 convs, concat, 1x1, eSE, identity residual."""
+    conv_ch: int
+    concat_ch: int
+    residual: bool
+    layers: int = 5
+
+    @nn.compact
+    def __call__(self, x):
+        outs = [x]
+        y = x
+        for i in range(self.layers):
+            y = conv_bn(y, self.conv_ch, 3, name=f"l{i}")
+            outs.append(y)
+        y = conv_bn(jnp.concatenate(outs, -1), self.concat_ch, 1, name="concat")
+        se = nn.Conv(self.concat_ch, (1, 1), name="ese")(jnp.mean(y, axis=(1, 2), keepdims=True))
+        y = y * nn.hard_sigmoid(se)
+        return y + x if self.residual else y
+
+
+class VoVNet99(nn.Module):
+    out_channels: int = 256
+
+    @nn.compact
+    def __call__(self, x):
+        x = conv_bn(x, 64, 3, 2, name="stem1")
+        x = conv_bn(x, 64, 3, 1, name="stem2")
+        x = conv_bn(x, 128, 3, 2, name="stem3")
+        feats = []
+        spec = zip((128, 160, 192, 224), (256, 512, 768, 1024), (1, 3, 9, 3))
+        for i, (cc, oc, nb) in enumerate(spec):
+            if i > 0:
+                x = max_pool(x)
+            for j in range(nb):
+                x = OSABlock(cc, oc, residual=j > 0, name=f"stage{i + 2}_{j}")(x)
+            feats.append(x)
+        return fpn_fuse(feats[2], feats[3], self.out_channels)
+
+
+def make_backbone(bcfg, name="backbone"):
+    if bcfg.name == "small_cnn":
+        return SmallCNN(tuple(bcfg.widths), tuple(bcfg.blocks), bcfg.out_channels, name=name)
+    if bcfg.name == "resnet50":
+        return ResNet50(bcfg.out_channels, name=name)
+    if bcfg.name == "vovnet99":
+        return VoVNet99(bcfg.out_channels, name=name)
+    raise ValueError(f"unknown backbone {bcfg.name!r}")

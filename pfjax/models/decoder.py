@@ -1,0 +1,85 @@
+"""PETR transformer decoder (PFTRACK.md §2) and the post-norm attention layers reused by
+past and future reasoning.
+
+Masks are boolean ``[..., q, k]`` (True = may attend). Every query keeps at least one
+valid key (the fresh detection queries are always valid), so no softmax row is empty.
+"""
+from __future__ import annotations
+
+import flax.linen as nn
+import jax.numpy as jnp
+
+
+class Attention(nn.Module):
+    """Multi-head attention + dropout + residual + LayerNorm (post-norm)."""
+    embed_dim: int
+    num_heads: int
+    dropout: float
+
+    @nn.compact
+    def __call__(self, x, q, k, v, mask, train):
+        # mask [..., q_len, k_len] -> [..., 1, q_len, k_len] (heads broadcast)
+        y = nn.MultiHeadDotProductAttention(
+            num_heads=self.num_heads, qkv_features=self.embed_dim, out_features=self.embed_dim,
+            dropout_rate=self.dropout, deterministic=not train, name="attn",
+        )(q, k, v, mask=None if mask is None else mask[..., None, :, :])
+        y = nn.Dropout(self.dropout, deterministic=not train)(y)
+        return nn.LayerNorm(name="norm")(x + y)
+
+
+class FFN(nn.Module):
+    embed_dim: int
+    ffn_dim: int
+    dropout: float
+
+    @nn.compact
+    def __call__(self, x, train):
+        y = nn.relu(nn.Dense(self.ffn_dim, name="fc1")(x))
+        y = nn.Dropout(self.dropout, deterministic=not train)(y)
+        y = nn.Dense(self.embed_dim, name="fc2")(y)
+        y = nn.Dropout(self.dropout, deterministic=not train)(y)
+        return nn.LayerNorm(name="norm")(x + y)
+
+
+class DecoderLayer(nn.Module):
+    """Self-attention (optional) -> cross-attention -> FFN, each post-norm.
+
+    x [..., Q, C] with positional embedding ``pos``; memory [..., S, C] with ``mem_pos``
+    added to the keys only; ``self_mask`` [..., Q, Q], ``cross_mask`` [..., Q, S].
+    """
+    embed_dim: int
+    num_heads: int
+    ffn_dim: int
+    dropout: float
+    self_attn: bool = True
+
+    @nn.compact
+    def __call__(self, x, pos, memory, mem_pos, self_mask, cross_mask, train):
+        if self.self_attn:
+            qk = x + pos
+            x = Attention(self.embed_dim, self.num_heads, self.dropout, name="self_attn")(
+                x, qk, qk, x, self_mask, train)
+        x = Attention(self.embed_dim, self.num_heads, self.dropout, name="cross_attn")(
+            x, x + pos, memory + mem_pos, memory, cross_mask, train)
+        return FFN(self.embed_dim, self.ffn_dim, self.dropout, name="ffn")(x, train)
+
+
+class PETRDecoder(nn.Module):
+    """L decoder layers over all camera tokens; returns every layer's output after the
+    shared final LayerNorm: [L, Q, C]. Reference points are not refined between layers."""
+    embed_dim: int
+    num_heads: int
+    ffn_dim: int
+    dropout: float
+    num_layers: int
+
+    @nn.compact
+    def __call__(self, x, query_pos, memory, mem_pos, query_valid, train):
+        self_mask = jnp.broadcast_to(query_valid[None, :], (x.shape[0], x.shape[0]))
+        final_norm = nn.LayerNorm(name="final_norm")
+        outs = []
+        for i in range(self.num_layers):
+            x = DecoderLayer(self.embed_dim, self.num_heads, self.ffn_dim, self.dropout,
+                             name=f"layer{i}")(x, query_pos, memory, mem_pos, self_mask, None, train)
+            outs.append(final_norm(x))
+        return jnp.stack(outs)

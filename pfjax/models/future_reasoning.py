@@ -1,0 +1,44 @@
+"""Future reasoning (paper §3.3, PFTRACK.md §4): motion prediction.
+
+``fut_len`` zero-initialised motion tokens per query attend to that query's detached
+history (self-attention among themselves, cross-attention to the queue); the time
+embedding spans ``hist_len + fut_len`` steps; an MLP gives per-step (dx, dy) displacements
+in metres in the current LiDAR frame. ``motion_dim`` < C runs the head in a narrower
+space (projected in and out) to save compute on CPU.
+"""
+from __future__ import annotations
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+from pfjax.models.decoder import DecoderLayer
+from pfjax.models.petr import TimeEmbedding
+
+
+class MotionHead(nn.Module):
+    embed_dim: int
+    num_heads: int
+    ffn_dim: int
+    dropout: float
+    num_layers: int
+    fut_len: int
+
+    @nn.compact
+    def __call__(self, queue, queue_mask, train):
+        """queue [Q, H, C_in] (detached), queue_mask [Q, H] -> motion [Q, fut_len, 2]."""
+        q, h, _ = queue.shape
+        queue = jax.lax.stop_gradient(queue)
+        mem = nn.Dense(self.embed_dim, name="in_proj")(queue)
+        t_pe = TimeEmbedding(self.embed_dim, name="time_pe")(
+            jnp.linspace(0.0, 1.0, h + self.fut_len))               # [H+F, C]
+        x = jnp.zeros((q, self.fut_len, self.embed_dim), mem.dtype)
+        pos = jnp.broadcast_to(t_pe[h:], x.shape)
+        mem_pos = jnp.broadcast_to(t_pe[:h], mem.shape)
+        self_mask = jnp.ones((q, self.fut_len, self.fut_len), bool)
+        cross_mask = jnp.broadcast_to(queue_mask[:, None, :], (q, self.fut_len, h))
+        for i in range(self.num_layers):
+            x = DecoderLayer(self.embed_dim, self.num_heads, self.ffn_dim, self.dropout,
+                             name=f"layer{i}")(x, pos, mem, mem_pos, self_mask, cross_mask, train)
+        y = nn.relu(nn.Dense(self.embed_dim, name="mlp0")(x))
+        return nn.Dense(2, name="mlp1")(y)

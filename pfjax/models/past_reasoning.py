@@ -1,0 +1,73 @@
+"""Past reasoning (paper §3.2, PFTRACK.md §3): query refinement (cross-frame attention over
+each query's own query queue with a time embedding, then cross-object attention over all
+valid queries with the 3-D query embedding) and track refinement (new cls/reg MLPs).
+"""
+from __future__ import annotations
+
+import flax.linen as nn
+import jax.numpy as jnp
+
+from pfjax.models.decoder import FFN, Attention, DecoderLayer
+from pfjax.models.heads import ClsHead, RegHead, decode_box
+from pfjax.models.petr import TimeEmbedding
+
+
+class CrossFrameAttention(nn.Module):
+    """Query = current feature, keys/values = its own history (current last).
+
+    feat [Q, C], queue [Q, H, C], queue_mask [Q, H] -> [Q, C]. Padded history is masked.
+    """
+    embed_dim: int
+    num_heads: int
+    ffn_dim: int
+    dropout: float
+    num_layers: int
+
+    @nn.compact
+    def __call__(self, feat, queue, queue_mask, train):
+        h = queue.shape[1]
+        t_pe = TimeEmbedding(self.embed_dim, name="time_pe")(jnp.linspace(0.0, 1.0, h))  # [H, C]
+        x = feat[:, None, :]                                   # [Q, 1, C]
+        pos = jnp.broadcast_to(t_pe[-1], x.shape)
+        mask = queue_mask[:, None, :]                          # [Q, 1, H]
+        for i in range(self.num_layers):
+            x = DecoderLayer(self.embed_dim, self.num_heads, self.ffn_dim, self.dropout,
+                             self_attn=False, name=f"layer{i}")(
+                x, pos, queue, jnp.broadcast_to(t_pe, queue.shape), None, mask, train)
+        return x[:, 0]
+
+
+class CrossObjectAttention(nn.Module):
+    """Self-attention over all valid queries, PE = 3-D query embedding: [Q, C] -> [Q, C].
+
+    Invalid (dead / empty) slots are masked as keys, so the result over valid queries is
+    equivariant to any permutation of the slots."""
+    embed_dim: int
+    num_heads: int
+    ffn_dim: int
+    dropout: float
+    num_layers: int
+
+    @nn.compact
+    def __call__(self, feat, pos, valid, train):
+        mask = jnp.broadcast_to(valid[None, :], (feat.shape[0], feat.shape[0]))
+        x = feat
+        for i in range(self.num_layers):
+            qk = x + pos
+            x = Attention(self.embed_dim, self.num_heads, self.dropout, name=f"attn{i}")(
+                x, qk, qk, x, mask, train)
+            x = FFN(self.embed_dim, self.ffn_dim, self.dropout, name=f"ffn{i}")(x, train)
+        return x
+
+
+class TrackRefinement(nn.Module):
+    """Refined logits [Q, 10] and boxes [Q, 10]: centre = sigmoid(reg + logit(decoded ref))."""
+    embed_dim: int
+    num_classes: int
+    pc_range: tuple
+
+    @nn.compact
+    def __call__(self, feat, decoded_ref):
+        logits = ClsHead(self.embed_dim, self.num_classes, name="cls")(feat)
+        reg = RegHead(self.embed_dim, layer_norm=True, name="reg")(feat)
+        return logits, decode_box(reg, decoded_ref, self.pc_range)

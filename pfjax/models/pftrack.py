@@ -1,0 +1,195 @@
+"""The PF-Track composer (paper Fig. 2): backbone + PETR decoder over [M fresh detection
+queries ; K track slots], past reasoning, future reasoning. One frame, pure functions.
+
+``frame_forward`` is the one entry point the tracker (inference) and training share.
+"""
+from __future__ import annotations
+
+import functools
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from pfjax.models.backbone import make_backbone, normalize_images
+from pfjax.models.decoder import PETRDecoder
+from pfjax.models.future_reasoning import MotionHead
+from pfjax.models.heads import ClsHead, RegHead, box_ref, decode_box
+from pfjax.models.past_reasoning import CrossFrameAttention, CrossObjectAttention, TrackRefinement
+from pfjax.models.petr import PositionEmbedding3D, QueryPositionEmbedding
+
+
+@struct.dataclass
+class FrameOutputs:
+    """Per-frame model outputs for Q = M + K queries ([M fresh ; K track slots]), L layers."""
+    cls_logits: jax.Array       # [L, Q, 10] decoder, every layer
+    boxes: jax.Array            # [L, Q, 10] decoder box codes, centres in metres
+    refined_logits: jax.Array   # [Q, 10] after track refinement (= cls_logits[-1] if TR off)
+    refined_boxes: jax.Array    # [Q, 10] the model's output boxes
+    motion: jax.Array           # [Q, F, 2] per-step future (dx, dy) in metres, current LiDAR frame
+    decoded_features: jax.Array  # [Q, C] last decoder layer
+    features: jax.Array         # [Q, C] after query refinement (what a track carries on)
+    query_ref: jax.Array        # [Q, 3] input reference points, normalised
+    refined_ref: jax.Array      # [Q, 3] normalised refined centre (the propagated ref point)
+    queue_feat: jax.Array       # [Q, H, C] query queue after this frame (current last, detached)
+    queue_mask: jax.Array       # [Q, H] bool, real history entries
+    valid: jax.Array            # [Q] bool, query exists (fresh queries always; slots if live)
+
+    @property
+    def scores(self):
+        """[Q] refined score = max class probability."""
+        return jax.nn.sigmoid(jnp.max(self.refined_logits, -1))
+
+    @property
+    def labels(self):
+        return jnp.argmax(self.refined_logits, -1).astype(jnp.int32)
+
+
+class PFTrack(nn.Module):
+    cfg: object  # ModelConfig
+
+    def setup(self):
+        c = self.cfg
+        C = c.embed_dim
+        self.backbone = make_backbone(c.backbone)
+        self.input_proj = nn.Dense(C)
+        self.position_embedding = PositionEmbedding3D(C, c.depth_bins, c.depth_start, c.depth_max,
+                                                      tuple(c.position_range), c.stride)
+        self.query_pe = QueryPositionEmbedding(C)
+        self.det_ref = self.param("det_ref", nn.initializers.uniform(1.0), (c.num_queries, 3))
+        self.decoder = PETRDecoder(C, c.num_heads, c.ffn_dim, c.dropout, c.num_decoder_layers)
+        self.cls_head = ClsHead(C, c.num_classes)
+        self.reg_head = RegHead(C)
+        if c.query_refinement and c.cross_frame:
+            self.cross_frame_attention = CrossFrameAttention(C, c.num_heads, c.ffn_dim, c.dropout,
+                                                             c.num_cross_frame_layers)
+        if c.query_refinement and c.cross_object:
+            self.cross_object_attention = CrossObjectAttention(C, c.num_heads, c.ffn_dim, c.dropout,
+                                                               c.num_cross_object_layers)
+        if c.track_refinement:
+            self.track_refinement = TrackRefinement(C, c.num_classes, tuple(c.pc_range))
+        if c.prediction:
+            md = c.motion_dim or C
+            self.motion_head = MotionHead(md, max(1, min(c.num_heads, md // 8)), c.motion_ffn_dim or c.ffn_dim,
+                                          c.dropout, c.num_motion_layers, c.fut_len)
+
+    def __call__(self, images, lidar2img, track_feat, track_ref, track_queue, track_queue_mask,
+                 track_valid, train=False):
+        """images uint8 [N, H, W, 3], lidar2img [N, 4, 4]; track_* [K, ...] (sanitised by the
+        caller: dead slots hold zeros) -> dict of FrameOutputs fields."""
+        c = self.cfg
+        pc = tuple(c.pc_range)
+        M, K, C = c.num_queries, track_feat.shape[0], c.embed_dim
+        # Camera tokens with PETR 3-D position embedding (keys only).
+        fmap = self.input_proj(self.backbone(normalize_images(images)))    # [N, h, w, C]
+        n, h, w, _ = fmap.shape
+        mem_pos = self.position_embedding(lidar2img.astype(jnp.float32), h, w)
+        memory, mem_pos = fmap.reshape(n * h * w, C), mem_pos.reshape(n * h * w, C)
+        # Queries: [M fresh ; K track slots].
+        x = jnp.concatenate([jnp.zeros((M, C), fmap.dtype), track_feat], 0)
+        ref = jnp.concatenate([self.det_ref, track_ref], 0)
+        valid = jnp.concatenate([jnp.ones((M,), bool), track_valid], 0)
+        dec = self.decoder(x, self.query_pe(ref), memory, mem_pos, valid, train)   # [L, Q, C]
+        logits = self.cls_head(dec)
+        boxes = decode_box(self.reg_head(dec), ref[None], pc)
+        decoded = dec[-1]
+        decoded_ref = jnp.clip(box_ref(boxes[-1], pc), 0.0, 1.0)
+        # Query queue: previous H-1 entries + current (fresh queries: padding).
+        hl = c.hist_len
+        prev = jnp.concatenate([jnp.zeros((M, hl - 1, C), x.dtype), track_queue[:, 1:]], 0)
+        prev_mask = jnp.concatenate([jnp.zeros((M, hl - 1), bool), track_queue_mask[:, 1:]], 0)
+        prev = jax.lax.stop_gradient(prev)
+        # Past reasoning: query refinement, then track refinement (§3).
+        f = decoded
+        if c.query_refinement and c.cross_frame:
+            queue_in = jnp.concatenate([prev, decoded[:, None]], 1)
+            mask_in = jnp.concatenate([prev_mask, jnp.ones((M + K, 1), bool)], 1)
+            f = self.cross_frame_attention(f, queue_in, mask_in, train)
+        if c.query_refinement and c.cross_object:
+            f = self.cross_object_attention(f, self.query_pe(decoded_ref), valid, train)
+        if c.track_refinement:
+            r_logits, r_boxes = self.track_refinement(f, decoded_ref)
+        else:
+            r_logits, r_boxes = logits[-1], boxes[-1]
+        queue = jnp.concatenate([prev, jax.lax.stop_gradient(f)[:, None]], 1)
+        queue_mask = jnp.concatenate([prev_mask, jnp.ones((M + K, 1), bool)], 1)
+        # Future reasoning (§4).
+        if c.prediction:
+            motion = self.motion_head(queue, queue_mask, train)
+        else:  # "Velo Prop": constant velocity of the refined box
+            step = r_boxes[:, 8:10] * c.frame_dt
+            motion = jnp.broadcast_to(step[:, None], (M + K, c.fut_len, 2))
+        return dict(
+            cls_logits=logits, boxes=boxes, refined_logits=r_logits, refined_boxes=r_boxes,
+            motion=motion, decoded_features=decoded, features=f, query_ref=ref,
+            refined_ref=jnp.clip(box_ref(r_boxes, pc), 0.0, 1.0), queue_feat=queue,
+            queue_mask=queue_mask, valid=valid)
+
+
+def dummy_track_inputs(cfg):
+    m, K = cfg.model, cfg.tracker.num_slots
+    C, H = m.embed_dim, m.hist_len
+    return (jnp.zeros((K, C)), jnp.full((K, 3), 0.5), jnp.zeros((K, H, C)),
+            jnp.zeros((K, H), bool), jnp.zeros((K,), bool))
+
+
+def dummy_frame(cfg):
+    """A frame of zeros with identity-like cameras (shapes of ``SceneData.frames()[t]``)."""
+    m = cfg.model
+    w, h = m.image_size
+    return dict(images=jnp.zeros((m.num_cameras, h, w, 3), jnp.uint8),
+                lidar2img=jnp.broadcast_to(jnp.eye(4, dtype=jnp.float32), (m.num_cameras, 4, 4)),
+                prev2cur=jnp.eye(4, dtype=jnp.float32), timestamp=jnp.zeros((), jnp.float32))
+
+
+def init(rng, cfg):
+    """Model parameters for ``cfg`` (a ``Config``), jitted. Use ``jax.eval_shape(lambda r: init(r, cfg), rng)``
+    for shapes without compute."""
+    return _init(rng, cfg)
+
+
+def fast_key(rng):
+    """A threefry key -> an 'rbg' key made from its bits (deterministic). Threefry sampling
+    takes XLA:CPU seconds to compile per call site; rbg a fraction of that. Used for the
+    parameter initialisers and dropout."""
+    if jnp.issubdtype(rng.dtype, jax.dtypes.prng_key):
+        rng = jax.random.key_data(rng)
+    d = jnp.ravel(rng).astype(jnp.uint32)
+    d = jnp.concatenate([d, d])[:4] if d.shape[0] < 4 else d[:4]
+    return jax.random.wrap_key_data(d, impl="rbg")
+
+
+@functools.partial(jax.jit, static_argnums=1)
+def _init(rng, cfg):
+    frame = dummy_frame(cfg)
+    variables = PFTrack(cfg.model).init({"params": fast_key(rng)}, frame["images"], frame["lidar2img"],
+                                        *dummy_track_inputs(cfg), train=False)
+    return variables["params"]
+
+
+def apply_model(params, cfg, frame, track_feat, track_ref, track_queue, track_queue_mask,
+                track_valid, *, train, rng=None):
+    """Raw model call on arrays -> (FrameOutputs, aux)."""
+    rngs = {"dropout": fast_key(rng)} if (train and rng is not None) else {}
+    out = PFTrack(cfg.model).apply({"params": params}, frame["images"], frame["lidar2img"],
+                                   track_feat, track_ref, track_queue, track_queue_mask,
+                                   track_valid, train=train, rngs=rngs)
+    outputs = FrameOutputs(**out)
+    aux = dict(num_valid=jnp.sum(outputs.valid))
+    return outputs, aux
+
+
+def frame_forward(params, cfg, state, frame, *, train, rng=None):
+    """One frame of PF-Track on [M fresh ; K track slots of ``state``] -> (FrameOutputs, aux).
+
+    ``state`` is a ``pfjax.tracker.TrackerState`` (read: feat, ref, queue_feat, queue_mask,
+    live). Slots that are not live are replaced by zeros before the model sees them and are
+    masked in every attention, so garbage there never reaches a live output.
+    """
+    live = state.live
+    feat = jnp.where(live[:, None], state.feat, 0.0)
+    ref = jnp.where(live[:, None], state.ref, 0.5)
+    queue = jnp.where(live[:, None, None] & state.queue_mask[..., None], state.queue_feat, 0.0)
+    qmask = live[:, None] & state.queue_mask
+    return apply_model(params, cfg, frame, feat, ref, queue, qmask, live, train=train, rng=rng)

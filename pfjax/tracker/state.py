@@ -1,0 +1,61 @@
+"""TrackerState: the fixed-capacity tracker state, one pytree (PFTRACK.md §3-5).
+
+K track slots of static capacity; a slot is a track iff ``live``. Empty or dead slots keep
+whatever they held (never read: ``frame_forward`` zeroes them and every attention masks
+them). Geometry is in the LiDAR frame of the last processed frame.
+"""
+from __future__ import annotations
+
+from typing import ClassVar
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+
+@struct.dataclass
+class TrackerState:
+    NO_TRACK: ClassVar[int] = -1
+
+    feat: jax.Array         # [K, C] track query feature (refined feature of its last confident frame)
+    ref: jax.Array          # [K, 3] reference point, normalised by pc_range
+    box: jax.Array          # [K, 10] box code (committed, or extended along the forecast)
+    logits: jax.Array       # [K, 10] refined class logits of the current frame
+    score: jax.Array        # [K] refined score of the current frame
+    label: jax.Array        # [K] int32 detection class of the track
+    ids: jax.Array          # [K] int32 track id, NO_TRACK when empty
+    live: jax.Array         # [K] bool
+    misses: jax.Array       # [K] int32 consecutive low-score frames (track extension counter)
+    extended: jax.Array     # [K] bool, extended (not committed) in the current frame
+    motion: jax.Array       # [K, F, 2] stored forecast: per-step (dx, dy) metres from the current frame
+    queue_feat: jax.Array   # [K, H, C] query queue (current last), detached
+    queue_mask: jax.Array   # [K, H] bool, real history entries
+    next_id: jax.Array      # [] int32, next id to give (ids never reused within a scene)
+    overflow: jax.Array     # [] bool, sticky: some birth found no free slot
+    frame_index: jax.Array  # [] int32, frames processed (rng = fold_in(rng, frame_index))
+    timestamp: jax.Array    # [] float32, seconds, of the last processed frame
+
+    @property
+    def num_slots(self) -> int:
+        return self.live.shape[-1]
+
+
+def empty(num_slots: int, embed_dim: int, hist_len: int, fut_len: int, dtype=jnp.float32) -> TrackerState:
+    """The one allocator: an empty state (no live track, ids -1, next id 0)."""
+    K, C, H, F = num_slots, embed_dim, hist_len, fut_len
+    return TrackerState(
+        feat=jnp.zeros((K, C), dtype), ref=jnp.full((K, 3), 0.5, dtype),
+        box=jnp.zeros((K, 10), dtype), logits=jnp.full((K, 10), -10.0, dtype),
+        score=jnp.zeros((K,), dtype), label=jnp.full((K,), -1, jnp.int32),
+        ids=jnp.full((K,), TrackerState.NO_TRACK, jnp.int32), live=jnp.zeros((K,), bool),
+        misses=jnp.zeros((K,), jnp.int32), extended=jnp.zeros((K,), bool),
+        motion=jnp.zeros((K, F, 2), dtype), queue_feat=jnp.zeros((K, H, C), dtype),
+        queue_mask=jnp.zeros((K, H), bool), next_id=jnp.zeros((), jnp.int32),
+        overflow=jnp.zeros((), bool), frame_index=jnp.zeros((), jnp.int32),
+        timestamp=jnp.zeros((), jnp.float32),
+    )
+
+
+def init_state(cfg) -> TrackerState:
+    """Empty state for a ``Config`` (a new scene: state and ids reset)."""
+    return empty(cfg.tracker.num_slots, cfg.model.embed_dim, cfg.model.hist_len, cfg.model.fut_len)

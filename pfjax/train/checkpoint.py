@@ -1,0 +1,93 @@
+"""Orbax checkpoints of the training state: ``params``, ``train`` (optimiser state, step,
+rng) and ``meta`` (JSON) items per step under ``WORKDIR/checkpoints/<step>``.
+
+Saves are synchronous and atomic (orbax writes a temporary directory and renames it when
+complete), so a run killed at any moment -- also in the middle of a save -- leaves the
+last complete checkpoint as ``latest_step()``; incomplete temporaries are cleaned up on
+the next start. The last ``keep`` checkpoints are kept.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import jax
+import numpy as np
+import orbax.checkpoint as ocp
+
+from pfjax.errors import DatasetError
+
+
+def _state_items(state):
+    return dict(params=state.params, train=dict(step=state.step, opt_state=state.opt_state, rng=state.rng))
+
+
+class Checkpoints:
+    def __init__(self, directory, *, keep: int = 3):
+        self.directory = Path(directory).absolute()
+        self.manager = ocp.CheckpointManager(
+            self.directory, item_names=("params", "train", "meta"),
+            options=ocp.CheckpointManagerOptions(max_to_keep=keep, create=True, enable_async_checkpointing=False,
+                                                 cleanup_tmp_directories=True))
+
+    def latest_step(self):
+        return self.manager.latest_step()
+
+    def save(self, state, meta: dict) -> int:
+        step = int(jax.device_get(state.step))
+        if step in set(self.manager.all_steps()):
+            return step
+        items = _state_items(state)
+        self.manager.save(step, args=ocp.args.Composite(
+            params=ocp.args.StandardSave(items["params"]), train=ocp.args.StandardSave(items["train"]),
+            meta=ocp.args.JsonSave(dict(meta, step=step))), force=True)
+        self.manager.wait_until_finished()
+        return step
+
+    def restore(self, abstract_state, step=None):
+        """-> TrainState with the structure/shardings of ``abstract_state`` (from eval_shape)."""
+        step = self.latest_step() if step is None else step
+        items = _state_items(abstract_state)
+        out = self.manager.restore(step, args=ocp.args.Composite(
+            params=ocp.args.StandardRestore(items["params"]), train=ocp.args.StandardRestore(items["train"])))
+        t = out["train"]
+        return abstract_state.replace(params=out["params"], step=t["step"], opt_state=t["opt_state"], rng=t["rng"])
+
+    def close(self):
+        self.manager.close()
+
+
+def _params_dir(path: Path) -> Path:
+    """A workdir, a checkpoints directory or one step directory -> its ``params`` item."""
+    path = Path(path)
+    for root in (path / "checkpoints", path):
+        if root.is_dir():
+            steps = sorted(int(p.name) for p in root.iterdir() if p.is_dir() and p.name.isdigit())
+            if steps:
+                return root / str(steps[-1]) / "params"
+    if (path / "params").is_dir():
+        return path / "params"
+    raise DatasetError("--init: no checkpoint found", file=str(path))
+
+
+def load_params(path, abstract_params):
+    """Params of another run (e.g. the f1 detector for f3) -> pytree like ``abstract_params``.
+    A checkpoint whose parameter tree or shapes differ raises DatasetError (one line)."""
+    pdir = _params_dir(path)
+    try:
+        meta = ocp.StandardCheckpointer().metadata(pdir)
+        meta = getattr(meta, "item_metadata", meta)
+        meta = getattr(meta, "tree", meta)
+    except Exception as e:  # noqa: BLE001 - orbax raises many types for a non-checkpoint
+        raise DatasetError(f"--init: unreadable checkpoint ({type(e).__name__})", file=str(pdir)) from None
+    want = {jax.tree_util.keystr(k): tuple(v.shape) for k, v in jax.tree_util.tree_leaves_with_path(abstract_params)}
+    got = {jax.tree_util.keystr(k): tuple(getattr(v, "shape", ()) or ()) for k, v in
+           jax.tree_util.tree_leaves_with_path(meta)}
+    if want != got:
+        missing = sorted(set(want) - set(got))
+        bad = sorted(k for k in set(want) & set(got) if want[k] != got[k])
+        what = (f"parameter {missing[0]} missing" if missing else
+                f"parameter {bad[0]} has shape {got[bad[0]]}, model needs {want[bad[0]]}" if bad else
+                f"unexpected parameter {sorted(set(got) - set(want))[0]}")
+        raise DatasetError(f"--init: checkpoint incompatible with this model config ({what})", file=str(pdir))
+    restored = ocp.StandardCheckpointer().restore(pdir, abstract_params)
+    return jax.tree.map(lambda x: np.asarray(x), restored)

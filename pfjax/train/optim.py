@@ -1,0 +1,38 @@
+"""Optimiser of PFTRACK.md §6: AdamW (lr 2e-4, wd 0.01), 500-step linear warmup + cosine,
+global-norm clip 35, backbone lr x0.1 — all optax.
+
+``make_optimizer(tcfg, total_steps)`` -> ``optax.GradientTransformation``. Parameters whose
+path contains ``backbone`` (the image backbone + neck) get ``backbone_lr_mult`` of the
+learning rate through ``optax.multi_transform``.
+"""
+from __future__ import annotations
+
+import jax
+import optax
+
+
+def schedule(*, lr: float, warmup_steps: int, total_steps: int, final_ratio: float = 1e-3):
+    warmup_steps = max(0, min(warmup_steps, total_steps - 1))
+    return optax.warmup_cosine_decay_schedule(
+        init_value=0.0 if warmup_steps else lr, peak_value=lr, warmup_steps=warmup_steps,
+        decay_steps=max(total_steps, warmup_steps + 1), end_value=lr * final_ratio)
+
+
+def param_labels(params, backbone_key: str = "backbone"):
+    """Pytree of 'backbone' | 'rest' labels, by whether a path names the backbone."""
+    def label(path, _):
+        names = [str(getattr(k, "key", getattr(k, "name", getattr(k, "idx", k)))) for k in path]
+        return "backbone" if any(backbone_key in n for n in names) else "rest"
+    return jax.tree_util.tree_map_with_path(label, params)
+
+
+def make_optimizer(tcfg, total_steps: int):
+    """tcfg: the config's ``train`` section (lr, weight_decay, backbone_lr_mult, warmup_steps, grad_clip)."""
+    def adamw(mult):
+        return optax.adamw(schedule(lr=tcfg.lr * mult, warmup_steps=tcfg.warmup_steps,
+                                    total_steps=total_steps), weight_decay=tcfg.weight_decay)
+    return optax.chain(
+        optax.clip_by_global_norm(tcfg.grad_clip),
+        optax.multi_transform({"backbone": adamw(tcfg.backbone_lr_mult), "rest": adamw(1.0)},
+                              param_labels),
+    )

@@ -1,0 +1,165 @@
+"""The training step (PFTRACK.md §6): a ``lax.scan`` over a clip's frames with the training
+track state, ``vmap`` over the B clips of a batch, AdamW update, jitted with donated state.
+
+    state = init_train_state(cfg, rng, tx)
+    step_fn = make_train_step(cfg, tx, mesh=None)        # jit(donate_argnums=0)
+    state, metrics = step_fn(state, batch)               # batch: pfjax.train.clips layout
+
+Per frame the loss is: every decoder layer focal + L1 (per-layer matching of fresh queries,
+tracks keep their GT), the same on the refined outputs (last layer's assignment), and the
+motion L1 on GT per-step displacements. Frames are summed, clips averaged. Gradients flow
+across frames through the track features and reference points; the query queue and the
+motion used for propagation are detached.
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from pfjax.train import assignment, losses
+
+LOSS_TERMS = ("layers_cls", "layers_l1", "refined_cls", "refined_l1", "motion")
+
+
+@struct.dataclass
+class TrainState:
+    step: jax.Array          # [] int32, completed optimiser steps
+    params: dict
+    opt_state: tuple
+    rng: jax.Array           # [2] uint32 base key (raw key data); step k uses fold_in(rng, k)
+
+
+def _model():
+    from pfjax.models import pftrack
+    return pftrack
+
+
+def init_train_state(cfg, rng, tx, *, params=None, model=None) -> TrainState:
+    model = model or _model()
+    init_rng, base = jax.random.split(rng)
+    if params is None:
+        params = model.init(init_rng, cfg)
+    return TrainState(step=jnp.zeros((), jnp.int32), params=params, opt_state=tx.init(params),
+                      rng=jax.random.key_data(base))
+
+
+def frame_loss(outputs, tracks, targets, cfg):
+    """One frame -> (dict of loss terms, refined_index [Q])."""
+    t = cfg.train
+    m = cfg.model.num_queries
+    layer_index, refined_index = assignment.assign(outputs, tracks, targets, num_queries=m,
+                                                   strategy=t.matcher, cls_weight=t.cls_weight,
+                                                   l1_weight=t.l1_weight)
+    kw = dict(gt_boxes=targets["gt_boxes"], gt_labels=targets["gt_labels"], query_mask=outputs.valid,
+              cls_weight=t.cls_weight, l1_weight=t.l1_weight, code_weights=t.code_weights,
+              alpha=t.focal_alpha, gamma=t.focal_gamma)
+    per_layer = jax.vmap(lambda lg, bx, gi: losses.detection_losses(logits=lg, boxes=bx, gt_index=gi, **kw))(
+        outputs.cls_logits, outputs.boxes, layer_index)
+    refined = losses.detection_losses(logits=outputs.refined_logits, boxes=outputs.refined_boxes,
+                                      gt_index=refined_index, **kw)
+    motion = losses.motion_loss(motion=outputs.motion, gt_index=refined_index, gt_boxes=targets["gt_boxes"],
+                                gt_future=targets["gt_future"], gt_future_mask=targets["gt_future_mask"],
+                                query_mask=outputs.valid, weight=t.motion_weight)
+    terms = dict(layers_cls=per_layer["cls"].sum(), layers_l1=per_layer["l1"].sum(),
+                 refined_cls=refined["cls"], refined_l1=refined["l1"], motion=motion)
+    return terms, refined_index, refined["num_pos"]
+
+
+def clip_loss(params, cfg, clip, rng, *, model=None):
+    """One clip ({"frames": [L, ...], "targets": [L, ...]}) -> (loss, aux)."""
+    model = model or _model()
+    mc = cfg.model
+    tracks0 = assignment.TrainTracks.empty(cfg.tracker.num_slots, mc.embed_dim, mc.hist_len)
+
+    def body(carry, xs):
+        tracks, motion = carry
+        t, frame, targets = xs
+        tracks = assignment.propagate(tracks, motion, frame["prev2cur"], mc.pc_range)
+        outputs, _ = model.frame_forward(params, cfg, tracks, frame, train=True,
+                                         rng=jax.random.fold_in(rng, t))
+        terms, refined_index, num_pos = frame_loss(outputs, tracks, targets, cfg)
+        new_tracks, new_motion = assignment.next_tracks(outputs, tracks, refined_index, targets["gt_ids"],
+                                                        num_queries=mc.num_queries)
+        # Matched boxes (refined): centre error of every positive, for the learning test / metrics.
+        pos = refined_index >= 0
+        gt_c = targets["gt_boxes"][jnp.clip(refined_index, 0)][:, :2]
+        err = jnp.where(pos, jnp.linalg.norm(outputs.refined_boxes[:, :2] - gt_c, axis=-1), 0.0)
+        stats = dict(num_pos=num_pos, num_tracks=tracks.live.sum(),
+                     centre_err_sum=err.sum(), centre_err_max=err.max(initial=0.0))
+        return (new_tracks, new_motion), (terms, stats)
+
+    num_frames = clip["frames"]["images"].shape[0]
+    motion0 = jnp.zeros((cfg.tracker.num_slots, mc.fut_len, 2))
+    (tracks, _), (terms, stats) = jax.lax.scan(
+        body, (tracks0, motion0), (jnp.arange(num_frames), clip["frames"], clip["targets"]))
+    terms = {k: v.sum() for k, v in terms.items()}
+    loss = sum(terms[k] for k in LOSS_TERMS)
+    aux = dict(terms, num_pos=stats["num_pos"].sum(), num_tracks=stats["num_tracks"].sum(),
+               centre_err_sum=stats["centre_err_sum"].sum(), centre_err_max=stats["centre_err_max"].max(),
+               overflow=tracks.overflow)
+    return loss, aux
+
+
+def batch_loss(params, cfg, batch, rng, *, model=None):
+    """Mean over the B clips of a batch ([B, L, ...]); clip b uses fold_in(rng, b)."""
+    b = batch["frames"]["images"].shape[0]
+    rngs = jax.vmap(lambda i: jax.random.fold_in(rng, i))(jnp.arange(b))
+    loss, aux = jax.vmap(lambda c, r: clip_loss(params, cfg, c, r, model=model))(batch, rngs)
+    mean_err = aux["centre_err_sum"].sum() / jnp.maximum(aux["num_pos"].sum(), 1)
+    out = {k: aux[k].mean() for k in LOSS_TERMS}
+    out.update(num_pos=aux["num_pos"].sum(), num_tracks=aux["num_tracks"].sum(), centre_err=mean_err,
+               centre_err_max=aux["centre_err_max"].max(), overflow=aux["overflow"].any())
+    return loss.mean(), out
+
+
+def train_step(state: TrainState, batch, *, cfg, tx, model=None):
+    import optax
+
+    rng = jax.random.fold_in(jax.random.wrap_key_data(state.rng), state.step)
+    (loss, aux), grads = jax.value_and_grad(batch_loss, has_aux=True)(state.params, cfg, batch, rng,
+                                                                      model=model)
+    updates, opt_state = tx.update(grads, state.opt_state, state.params)
+    params = optax.apply_updates(state.params, updates)
+    metrics = dict(aux, loss=loss, grad_norm=optax.global_norm(grads))
+    return state.replace(step=state.step + 1, params=params, opt_state=opt_state), metrics
+
+
+# ---------------------------------------------------------------------------------------
+# Data parallel: the batch is sharded over a 1-D mesh axis "data", the state replicated;
+# jit inserts the gradient all-reduce (the mean over B spans devices).
+# ---------------------------------------------------------------------------------------
+def make_mesh(devices=None):
+    devices = jax.devices() if devices is None else devices
+    return jax.sharding.Mesh(np.asarray(devices), ("data",))
+
+
+def shardings(mesh):
+    from jax.sharding import NamedSharding, PartitionSpec as P
+    return NamedSharding(mesh, P()), NamedSharding(mesh, P("data"))
+
+
+def make_train_step(cfg, tx, *, mesh=None, model=None, donate: bool = True):
+    """-> jitted ``step(state, batch) -> (state, metrics)``; with ``mesh``, the batch's leading
+    axis is sharded over mesh axis "data" and the state replicated."""
+    import functools
+    fn = functools.partial(train_step, cfg=cfg, tx=tx, model=model)
+    kw = dict(donate_argnums=(0,) if donate else ())
+    if mesh is not None:
+        rep, data = shardings(mesh)
+        kw.update(in_shardings=(rep, data), out_shardings=(rep, rep))
+    return jax.jit(fn, **kw)
+
+
+def put_batch(batch, mesh):
+    """Host batch (every process holds the same global batch) -> global arrays sharded on "data".
+    Multi-host safe: each process only materialises its addressable shards."""
+    _, data = shardings(mesh)
+    return jax.tree.map(lambda x: jax.make_array_from_callback(x.shape, data, lambda idx: x[idx]), batch)
+
+
+def put_replicated(tree, mesh):
+    rep, _ = shardings(mesh)
+    return jax.tree.map(lambda x: jax.make_array_from_callback(np.shape(x), rep,
+                                                               lambda idx: np.asarray(x)[idx]), tree)

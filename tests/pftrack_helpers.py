@@ -1,0 +1,114 @@
+"""Shared helpers of tests/test_model*.py and tests/test_tracker*.py (tiny config, synthetic frames)."""
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from pfjax import geometry, models, tracker
+from pfjax.configs import get_config
+
+
+@functools.lru_cache(maxsize=None)
+def tiny_cfg(**kw):
+    cfg = get_config("tiny")
+    if kw:
+        from pfjax.configs import override
+        cfg = override(cfg, **kw)
+    return cfg
+
+
+def camera_rig(cfg):
+    """[N, 4, 4] lidar2img of N cameras spread in yaw around the ego, looking outward."""
+    m = cfg.model
+    w, h = m.image_size
+    out = []
+    for i in range(m.num_cameras):
+        yaw = 2 * np.pi * i / m.num_cameras
+        # camera axes: x right, y down, z forward (= LiDAR direction yaw)
+        fwd = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+        right = np.array([np.sin(yaw), -np.cos(yaw), 0.0])
+        down = np.array([0.0, 0.0, -1.0])
+        r = np.stack([right, down, fwd])                # lidar -> cam rotation
+        e = np.eye(4)
+        e[:3, :3] = r
+        e[:3, 3] = -r @ np.array([0.0, 0.0, 1.6])
+        k = np.eye(4)
+        k[0, 0] = k[1, 1] = w / 2
+        k[0, 2], k[1, 2] = w / 2, h / 2
+        out.append(k @ e)
+    return np.asarray(out, np.float32)
+
+
+def random_frames(cfg, T, seed=0, ego_speed=1.0):
+    """Synthetic scene: random images, fixed camera rig, ego moving ~ego_speed m/frame with
+    small turns."""
+    rng = np.random.default_rng(seed)
+    m = cfg.model
+    w, h = m.image_size
+    prev2cur = np.tile(np.eye(4, dtype=np.float32), (T, 1, 1))
+    for t in range(1, T):
+        yaw = rng.normal(0, 0.05)
+        q = geometry.yaw_to_quaternion(yaw)
+        # ego moved forward: points move backward in the new frame
+        prev2cur[t] = geometry.invert_transform(
+            geometry.make_transform(np.array([ego_speed, 0.0, 0.0]), q)).astype(np.float32)
+    return dict(
+        images=rng.integers(0, 256, (T, m.num_cameras, h, w, 3), dtype=np.uint8),
+        lidar2img=np.broadcast_to(camera_rig(cfg), (T,) + camera_rig(cfg).shape).copy(),
+        prev2cur=prev2cur,
+        timestamp=(np.arange(T) * 0.5).astype(np.float32),
+    )
+
+
+@functools.lru_cache(maxsize=None)
+def _base_params(cfg):
+    return models.init(jax.random.PRNGKey(0), cfg)
+
+
+def lively_params(cfg, fraction=0.3):
+    """Random params whose refined 'car' score exceeds the record threshold for about
+    ``fraction`` of the fresh queries on random frames, so tracks are born and die."""
+    return _lively(cfg, fraction)
+
+
+@functools.lru_cache(maxsize=None)
+def _lively(cfg, fraction):
+    params = jax.tree_util.tree_map(lambda x: x, _base_params(cfg))
+    frame = jax.tree_util.tree_map(lambda x: x[0], random_frames(cfg, 1, seed=123))
+    out, _ = jitted_forward(cfg)(params, tracker.init_state(cfg), frame)
+    car = np.asarray(out.refined_logits[: cfg.model.num_queries, 0])
+    thr = np.log(cfg.tracker.record_threshold / (1 - cfg.tracker.record_threshold))
+    shift = thr - np.quantile(car, 1 - fraction) + 2.0  # car also beats the other classes
+    head = params["track_refinement"]["cls"]["out"]
+    bias = head["bias"].at[0].add(shift)
+    new = dict(params)
+    new["track_refinement"] = dict(params["track_refinement"])
+    new["track_refinement"]["cls"] = dict(params["track_refinement"]["cls"])
+    new["track_refinement"]["cls"]["out"] = dict(head, bias=bias)
+    return new
+
+
+@functools.lru_cache(maxsize=None)
+def jitted_forward(cfg):
+    return jax.jit(lambda p, s, f: models.frame_forward(p, cfg, s, f, train=False))
+
+
+@functools.lru_cache(maxsize=None)
+def _output_shapes(cfg):
+    pshape = jax.eval_shape(lambda r: models.init(r, cfg), jax.random.PRNGKey(0))
+    return jax.eval_shape(
+        lambda p: models.frame_forward(p, cfg, tracker.init_state(cfg), models.dummy_frame(cfg),
+                                       train=False), pshape)[0]
+
+
+def zero_outputs(cfg):
+    """A FrameOutputs of zeros with the tiny shapes (for scripting the life cycle)."""
+    shapes = _output_shapes(cfg)
+    return jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
+
+
+def logit(p):
+    return float(np.log(p / (1 - p)))

@@ -1,0 +1,187 @@
+"""Training pieces without the model: losses, clips, optimiser, MOTR-style assignment."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from pfjax.data.types import SceneData
+from pfjax.train import assignment, clips, losses, optim
+
+
+def _scene(t=5, g=4, f=3, n=2, hw=(24, 40), empty_frames=(), seed=0):
+    rng = np.random.default_rng(seed)
+    h, w = hw
+    mask = np.ones((t, g), bool)
+    mask[:, -1] = False
+    for e in empty_frames:
+        mask[e] = False
+    l2g = np.repeat(np.eye(4)[None], t, 0)
+    l2g[:, 0, 3] = np.arange(t) * 2.0
+    k = np.array([[20.0, 0, w / 2, 0], [0, 20.0, h / 2, 0], [0, 0, 1, 0], [0, 0, 0, 1]])
+    return SceneData(
+        name="s", token="tok", sample_tokens=[f"t{i}" for i in range(t)], camera_names=("A", "B")[:n],
+        images=rng.integers(0, 255, (t, n, h, w, 3), dtype=np.uint8),
+        lidar2img=np.broadcast_to(k, (t, n, 4, 4)).astype(np.float32).copy(), l2g=l2g,
+        timestamp=np.arange(t) * 0.5 + 100.0,
+        gt_boxes=rng.normal(size=(t, g, 10)).astype(np.float32), gt_labels=np.where(mask, 1, -1).astype(np.int32),
+        gt_ids=np.where(mask, np.arange(g), -1).astype(np.int32), gt_mask=mask,
+        gt_future=rng.normal(size=(t, g, f, 2)).astype(np.float32), gt_future_mask=np.ones((t, g, f), bool),
+        gt_visibility=np.zeros((t, g), np.int32), gt_num_lidar_pts=np.zeros((t, g), np.int32),
+        gt_num_radar_pts=np.zeros((t, g), np.int32), gt_tokens=np.full((t, g), "", object),
+        instance_tokens=[str(i) for i in range(g)])
+
+
+# ------------------------------------------------------------------ losses
+def test_focal_loss_matches_formula_and_normalisation():
+    logits = jnp.array([[2.0, -1.0], [0.5, 0.3], [-3.0, 1.0]])
+    gt_boxes = jnp.zeros((2, 10))
+    out = losses.detection_losses(logits=logits, boxes=jnp.ones((3, 10)), gt_index=jnp.array([1, -1, 0]),
+                                  gt_boxes=gt_boxes, gt_labels=jnp.array([0, 1]), query_mask=jnp.array([True, True, False]))
+    p = jax.nn.sigmoid(logits)
+    tgt = np.array([[0, 1], [0, 0], [1, 0]], float)
+    ce = -(tgt * np.log(p) + (1 - tgt) * np.log(1 - p))
+    pt = p * tgt + (1 - p) * (1 - tgt)
+    fl = np.where(tgt, 0.25, 0.75) * (1 - pt) ** 2 * ce
+    # query 2 is masked; 1 positive (query 0)
+    np.testing.assert_allclose(out["cls"], 2.0 * fl[:2].sum() / 1, rtol=1e-5)
+    np.testing.assert_allclose(out["l1"], 0.25 * (8 * 1 + 2 * 0.2), rtol=1e-5)
+    assert int(out["num_pos"]) == 1
+
+
+def test_l1_ignores_nan_targets_and_motion_targets():
+    out = losses.detection_losses(logits=jnp.zeros((1, 10)), boxes=jnp.zeros((1, 10)), gt_index=jnp.array([0]),
+                                  gt_boxes=jnp.full((1, 10), jnp.nan).at[0, :8].set(1.0),
+                                  gt_labels=jnp.array([3]), query_mask=jnp.array([True]))
+    np.testing.assert_allclose(out["l1"], 0.25 * 8, rtol=1e-6)
+    boxes = jnp.zeros((1, 10)).at[0, :2].set(jnp.array([1.0, 2.0]))
+    fut = jnp.array([[[2.0, 2.0], [4.0, 3.0], [9.0, 9.0]]])
+    disp, m = losses.motion_targets(gt_boxes=boxes, gt_future=fut, gt_future_mask=jnp.array([[True, True, False]]))
+    np.testing.assert_allclose(disp[0, :2], [[1.0, 0.0], [2.0, 1.0]])
+    assert m.tolist() == [[True, True, False]]
+    l = losses.motion_loss(motion=jnp.zeros((2, 3, 2)), gt_index=jnp.array([0, -1]), gt_boxes=boxes,
+                           gt_future=fut, gt_future_mask=jnp.array([[True, True, False]]),
+                           query_mask=jnp.array([True, True]))
+    np.testing.assert_allclose(l, 0.5 * (1 + 3) / 2, rtol=1e-6)
+
+
+# ------------------------------------------------------------------ clips
+def test_clip_index_repeats_first_frame_and_skips_empty():
+    sc = _scene(t=5, empty_frames=(0, 1, 2))
+    idx = clips.clip_index([sc], 3)
+    # clips ending at frames 0 and 1 hold only empty frames -> skipped; frame 2's clip holds 0,1,2 (empty) -> skipped
+    assert idx.tolist() == [[0, 1, 2, 3], [0, 2, 3, 4]]
+    idx = clips.clip_index([_scene(t=3)], 3)
+    assert idx.tolist() == [[0, 0, 0, 0], [0, 0, 0, 1], [0, 0, 1, 2]]
+
+
+def test_batches_are_a_function_of_step_and_seed():
+    sampler = clips.ClipSampler([_scene(), _scene(seed=1)], clip_len=3, image_size=(32, 16), resize_range=(1.0, 1.3))
+    a = sampler.batch(7, batch_size=3, seed=0)
+    b = sampler.batch(7, batch_size=3, seed=0)
+    jax.tree.map(np.testing.assert_array_equal, a, b)
+    assert a["frames"]["images"].shape == (3, 3, 2, 16, 32, 3)
+    assert a["targets"]["gt_future"].shape == (3, 3, 4, 3, 2)
+    # every clip of an epoch appears once
+    n = len(sampler)
+    pos = np.concatenate([clips.batch_positions(n, 2, s, 0) for s in range(n // 2)])
+    assert sorted(pos.tolist()) == list(range(2 * (n // 2))) or len(set(pos.tolist())) == len(pos)
+
+
+def test_prev2cur_identity_for_repeated_frames():
+    sc = _scene(t=3)
+    sampler = clips.ClipSampler([sc], clip_len=3, image_size=(40, 24))
+    c = sampler.clip(sampler.index[1], np.random.default_rng(0))    # frames 0, 0, 1
+    np.testing.assert_allclose(c["frames"]["prev2cur"][1], np.eye(4))
+    np.testing.assert_allclose(c["frames"]["prev2cur"][2], sc.prev2cur[1], atol=1e-6)
+
+
+@pytest.mark.parametrize("scale", [1.0, 1.4])
+def test_resize_crop_keeps_projection_consistent(scale):
+    rng = np.random.default_rng(3)
+    h0, w0 = 30, 50
+    img = np.zeros((1, 1, h0, w0, 3), np.uint8)
+    k = np.array([[20.0, 0, 25, 0], [0, 20.0, 15, 0], [0, 0, 1, 0], [0, 0, 0, 1]], np.float32)
+    p = np.array([0.3, -0.2, 2.0, 1.0])
+    u = k @ p
+    u0, v0 = int(round(u[0] / u[2])), int(round(u[1] / u[2]))
+    img[0, 0, v0 - 1:v0 + 2, u0 - 1:u0 + 2] = 255
+    out, l2i = clips.resize_crop(img, k[None, None], out_size=(40, 24), scale=scale, rng=rng)
+    q = l2i[0, 0] @ p
+    uq, vq = q[0] / q[2], q[1] / q[2]
+    ys, xs = np.nonzero(out[0, 0, ..., 0] > 100)
+    assert abs(xs.mean() - uq) < 1.0 and abs(ys.mean() - vq) < 1.0
+
+
+# ------------------------------------------------------------------ optimiser
+def test_backbone_gets_a_tenth_of_the_lr():
+    from pfjax.configs import get_config
+    t = get_config("tiny_f1").train.replace(warmup_steps=0, weight_decay=0.0, grad_clip=1e9)
+    tx = optim.make_optimizer(t, 100)
+    params = {"backbone": {"w": jnp.ones(3)}, "head": {"w": jnp.ones(3)}}
+    grads = jax.tree.map(jnp.ones_like, params)
+    upd, _ = tx.update(grads, tx.init(params), params)
+    np.testing.assert_allclose(upd["backbone"]["w"] / upd["head"]["w"], 0.1, rtol=1e-5)
+    assert optim.param_labels(params) == {"backbone": {"w": "backbone"}, "head": {"w": "rest"}}
+
+
+def test_schedule_warmup_then_cosine():
+    s = optim.schedule(lr=2e-4, warmup_steps=500, total_steps=5000)
+    assert float(s(0)) == 0.0 and abs(float(s(500)) - 2e-4) < 1e-9 and float(s(5000)) < 1e-6
+
+
+# ------------------------------------------------------------------ assignment
+class _Out:
+    def __init__(self, m, k, c=4, h=3, f=2, layers=2, seed=0):
+        r = np.random.default_rng(seed)
+        q = m + k
+        self.cls_logits = jnp.asarray(r.normal(size=(layers, q, 10)), jnp.float32)
+        self.boxes = jnp.asarray(r.normal(size=(layers, q, 10)), jnp.float32)
+        self.features = jnp.asarray(r.normal(size=(q, c)), jnp.float32)
+        self.refined_ref = jnp.asarray(r.uniform(size=(q, 3)), jnp.float32)
+        self.queue_feat = jnp.zeros((q, h, c))
+        self.queue_mask = jnp.ones((q, h), bool)
+        self.motion = jnp.zeros((q, f, 2))
+        self.valid = jnp.ones((q,), bool)
+
+
+def test_motr_assignment_keeps_drops_and_births():
+    m, k = 5, 3
+    tracks = assignment.TrainTracks.empty(k, 4, 3)
+    tracks = tracks.replace(live=jnp.array([True, True, False]), gt_id=jnp.array([7, 9, -1], jnp.int32))
+    out = _Out(m, k)
+    out.valid = jnp.concatenate([jnp.ones(m, bool), tracks.live])
+    targets = dict(gt_boxes=jnp.asarray(np.random.default_rng(1).normal(size=(4, 10)), jnp.float32),
+                   gt_labels=jnp.array([0, 1, 2, -1]), gt_ids=jnp.array([3, 7, 5, -1]),
+                   gt_mask=jnp.array([True, True, True, False]))
+    layer_index, refined_index = assignment.assign(out, tracks, targets, num_queries=m)
+    # slot 0 holds instance 7 (GT column 1); slot 1's instance 9 is absent -> background
+    assert refined_index[m:].tolist() == [1, -1, -1]
+    assert (layer_index[:, m] == 1).all()
+    fresh = np.asarray(layer_index[:, :m])
+    for row in fresh:  # fresh queries match exactly the GT no track holds: columns 0 and 2
+        assert sorted(row[row >= 0].tolist()) == [0, 2]
+    new, motion = assignment.next_tracks(out, tracks, refined_index, targets["gt_ids"], num_queries=m)
+    assert new.live.tolist() == [True, True, True]
+    assert new.gt_id[0] == 7 and sorted(new.gt_id[1:].tolist()) == [3, 5]
+    born = [int(np.flatnonzero(np.asarray(refined_index[:m]) == c)[0]) for c in (0, 2)]
+    slot_of = {int(g): s for s, g in enumerate(new.gt_id.tolist())}
+    np.testing.assert_allclose(new.feat[slot_of[3]], out.features[born[0]])
+    np.testing.assert_allclose(new.feat[0], out.features[m + 0])
+    assert not bool(new.overflow)
+    # overflow is carried as data when more births than free slots
+    full = tracks.replace(live=jnp.ones(k, bool), gt_id=jnp.array([7, 3, 5], jnp.int32))
+    targets2 = dict(targets, gt_ids=jnp.array([3, 7, 11, -1]))
+    _, ri = assignment.assign(out, full, targets2, num_queries=m)
+    new2, _ = assignment.next_tracks(out, full, ri, targets2["gt_ids"], num_queries=m)
+    assert new2.live.sum() == 3
+
+
+def test_propagate_applies_motion_then_ego():
+    from pfjax.classes import PC_RANGE
+    tracks = assignment.TrainTracks.empty(2, 4, 3).replace(live=jnp.array([True, False]),
+                                                          ref=jnp.full((2, 3), 0.5))
+    motion = jnp.zeros((2, 2, 2)).at[0, 0].set(jnp.array([1.024, 0.0]))
+    ego = jnp.eye(4).at[1, 3].set(2.048)
+    out = assignment.propagate(tracks, motion, ego, PC_RANGE)
+    np.testing.assert_allclose(out.ref[0], [0.51, 0.52, 0.5], atol=1e-6)
+    np.testing.assert_allclose(out.ref[1], [0.5, 0.5, 0.5])
