@@ -1,5 +1,8 @@
 """The loader on the synthetic world: projected GT boxes land on the pixels the renderer drew,
 static objects stay put in global coordinates, future targets are the instance's later boxes."""
+import functools
+import json
+
 import cv2
 import numpy as np
 import pytest
@@ -18,7 +21,6 @@ def world(request, tmp_path_factory):
         from pfjax.world import generate
         root, version = tmp_path_factory.mktemp("world"), "v1.0-trainval"
         generate(root, scenes=1, val_scenes=1, samples=6, resolution=(320, 180), progress=False)
-    import json
     src_w, src_h = json.loads((root / "pfjax_world.json").read_text())["resolution"]
     # resize by 0.5, then keep the bottom 70% of the rows (PF-Track-S keeps 320 of 450)
     final = (src_w // 2, int(src_h // 2 * 0.7))
@@ -77,14 +79,13 @@ def test_static_objects_fixed_in_global_frame(world):
     for sc in scenes:
         truth, _ = rebuild_scene(root, sc.name)
         for i in np.flatnonzero(np.ptp(truth.center, axis=0).max(-1) < 1e-9):
+            tok = _instance_token(root, sc.name, i)
+            if tok not in sc.instance_tokens:
+                continue  # never annotated (out of range)
             positions = []
-            for t in range(sc.num_frames):
-                slots = np.flatnonzero(sc.gt_ids[t] >= 0)
-                for g in slots:
-                    tok = sc.instance_tokens[sc.gt_ids[t, g]]
-                    if tok == _instance_token(root, sc.name, i):
-                        c = sc.gt_boxes[t, g, [0, 1, 4]].astype(np.float64)
-                        positions.append(transform_points(sc.l2g[t], c[None])[0])
+            for t, g in zip(*np.nonzero(sc.gt_ids == sc.instance_tokens.index(tok))):
+                c = sc.gt_boxes[t, g, [0, 1, 4]].astype(np.float64)
+                positions.append(transform_points(sc.l2g[t], c[None])[0])
             if len(positions) >= 2:
                 positions = np.array(positions)
                 assert np.abs(positions - positions[0]).max() < 0.01, (sc.name, i)
@@ -93,12 +94,14 @@ def test_static_objects_fixed_in_global_frame(world):
     assert n_static >= 3, n_static
 
 
-def _instance_token(root, scene_name, index):
-    import json
+@functools.lru_cache(maxsize=None)
+def _seed(root):
+    return json.loads((root / "pfjax_world.json").read_text())["seed"]
 
+
+def _instance_token(root, scene_name, index):
     from pfjax.world.tables import token
-    seed = json.loads((root / "pfjax_world.json").read_text())["seed"]
-    return token(seed, "instance", scene_name, index)
+    return token(_seed(root), "instance", scene_name, int(index))
 
 
 def test_future_targets_are_later_boxes(world):

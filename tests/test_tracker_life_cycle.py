@@ -59,9 +59,12 @@ def valid_rows(outputs):
     return {k: np.asarray(x)[v] for k, x in outputs.items()}
 
 
-@pytest.mark.parametrize("emit_extended", [True, False])
-def test_track_extension_keeps_id_moves_along_forecast_then_dies(emit_extended):
-    cfg = tiny_cfg(emit_extended=emit_extended)
+emit = jax.jit(tracker.emit, static_argnums=0)
+
+
+def test_track_extension_keeps_id_moves_along_forecast_then_dies():
+    cfg = CFG
+    hide_extended = tiny_cfg(emit_extended=False)
     max_age = cfg.tracker.max_age
     state = tracker.init_state(cfg)
     # frame 0: a confident fresh query -> birth, id 0
@@ -77,11 +80,10 @@ def test_track_extension_keeps_id_moves_along_forecast_then_dies(emit_extended):
         np.testing.assert_allclose(float(state.box[slot, 0]), 10.0 + t, atol=1e-5)   # moved along forecast
         np.testing.assert_allclose(float(state.box[slot, 1]), 0.0, atol=1e-5)        # ignored the noisy box
         rows = valid_rows(outs)
-        if emit_extended:
-            assert rows["ids"].tolist() == [0]
-            np.testing.assert_allclose(rows["boxes"][0, 0], 10.0 + t, atol=1e-5)
-        else:
-            assert rows["ids"].size == 0
+        assert rows["ids"].tolist() == [0] and rows["scores"][0] == pytest.approx(0.3)
+        np.testing.assert_allclose(rows["boxes"][0, 0], 10.0 + t, atol=1e-5)
+        np.testing.assert_allclose(rows["forecast"][0, 0, 0], 10.0 + t + 1, atol=1e-5)
+        assert valid_rows(emit(hide_extended, state))["ids"].size == 0   # emit_extended=False
     # frame max_age: one more miss -> dies
     state, outs, aux = run_frame(cfg, state, make_outputs(cfg, tracks=[(slot, 0.3, (0.0, 0.0, 0.0), (0.0, 0.0))]))
     assert not bool(np.asarray(state.live).any()) and valid_rows(outs)["ids"].size == 0
@@ -210,7 +212,7 @@ def test_write_tracks_training_interface_and_gradients():
         s = tracker.propagate(cfg, s, IDENTITY)
         return jnp.sum(s.feat[4]) + jnp.sum(s.ref[4]) + jnp.sum(s.motion)
 
-    gf, gm = jax.grad(loss, argnums=(0, 1))(out.features, out.motion)
+    gf, gm = jax.jit(jax.grad(loss, argnums=(0, 1)))(out.features, out.motion)
     assert float(jnp.abs(gf[2]).sum()) > 0 and float(jnp.abs(gm).sum()) == 0
     s = tracker.write_tracks(state, out, source, new_track=source >= 0)
     assert np.asarray(s.ids).tolist() == [-1] * 4 + [0] + [-1] * (K - 5) and int(s.next_id) == 1

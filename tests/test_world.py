@@ -41,7 +41,7 @@ def test_deterministic(tmp_path):
     from pfjax.world import generate
 
     kw = dict(scenes=1, val_scenes=1, samples=4, seed=3, resolution=(96, 54), progress=False)
-    a, b = generate(tmp_path / "a", **kw), generate(tmp_path / "b", **kw)
+    a, b = generate(tmp_path / "a", **kw), generate(tmp_path / "b", **kw, workers=2)  # parallel == serial
     assert _digest(tmp_path / "a") == _digest(tmp_path / "b")
     assert a["annotations"] == b["annotations"] > 0
     generate(tmp_path / "c", **{**kw, "seed": 4})
@@ -150,12 +150,19 @@ def test_rig_like_nuscenes():
         assert abs(axis[2]) < 0.02  # level
 
 
-def test_cli_help_and_bad_resolution(capsys):
+def test_cli(tmp_path, capsys):
     from pfjax.cli import main
 
     with pytest.raises(SystemExit):
-        main(["world", "--out", "/nonexistent", "--resolution", "wide"])
+        main(["world", "--out", str(tmp_path), "--resolution", "wide"])
     assert "resolution" in capsys.readouterr().err
+    assert main(["world", "--out", str(tmp_path / "w"), "--scenes", "0", "--val-scenes", "0"]) == 2
+    assert "at least one scene" in capsys.readouterr().err
+    assert main(["world", "--out", str(tmp_path / "w"), "--scenes", "1", "--val-scenes", "0", "--samples", "2",
+                 "--resolution", "64x36", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["scenes"] == 1 and summary["samples"] == 2 and summary["images"] == 12
+    assert len(list((tmp_path / "w" / "samples" / "CAM_BACK").glob("*.jpg"))) == 2
 
 
 DEVKIT_SCRIPT = r'''

@@ -5,7 +5,8 @@
 
 Each config gets a fresh cache folder; 'cached' is the best of ``--repeats`` reloads and reads
 every image page (``mmap=True`` returns memory maps, so touching them is part of the cost).
-Prints one JSON line per (config, mmap).
+Prints one JSON line per (config, mmap); *_cpu_s is process CPU time (all threads), less
+sensitive than wall time to other load on the machine.
 """
 from __future__ import annotations
 
@@ -21,12 +22,12 @@ from pfjax.data.loader import LoaderConfig, load_scenes
 
 
 def _timed(dataroot, version, split, cfg):
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     scenes = load_scenes(dataroot, version, split, cfg, progress=False)
-    checksum = sum(int(np.asarray(s.images[:, :, ::16, ::16]).sum()) for s in scenes)  # touch the pages
+    checksum = sum(int(np.asarray(s.images[:, :, ::16, ::16]).sum()) for s in scenes)
     for s in scenes:
-        np.asarray(s.images).max()
-    return time.perf_counter() - t, sum(s.num_frames for s in scenes), checksum
+        np.asarray(s.images).max()  # touch every page
+    return time.perf_counter() - t, sum(s.num_frames for s in scenes), checksum, time.process_time() - c
 
 
 def main(argv=None) -> None:
@@ -43,13 +44,14 @@ def main(argv=None) -> None:
             cache = tempfile.mkdtemp(prefix="pfjax-bench-cache-")
             try:
                 cfg = LoaderConfig(final_size=(w, h), cache_dir=cache, mmap=mmap)
-                cold, frames, c0 = _timed(args.dataroot, args.version, args.split, cfg)
+                cold, frames, c0, cold_cpu = _timed(args.dataroot, args.version, args.split, cfg)
                 warm = [_timed(args.dataroot, args.version, args.split, cfg) for _ in range(args.repeats)]
-                assert all(c == c0 for _, _, c in warm)
-                best = min(t for t, _, _ in warm)
+                assert all(r[2] == c0 for r in warm)
+                best, _, _, best_cpu = min(warm)
                 print(json.dumps(dict(final=[w, h], mmap=mmap, frames=frames, cold_s=round(cold, 2),
-                                      cold_fps=round(frames / cold, 1), cached_s=round(best, 2),
-                                      cached_fps=round(frames / best, 1))), flush=True)
+                                      cold_fps=round(frames / cold, 1), cold_cpu_s=round(cold_cpu, 2),
+                                      cached_s=round(best, 2), cached_fps=round(frames / best, 1),
+                                      cached_cpu_s=round(best_cpu, 2))), flush=True)
             finally:
                 shutil.rmtree(cache, ignore_errors=True)
 

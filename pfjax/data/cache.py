@@ -77,10 +77,18 @@ class ImageCache:
         self._remove_stale(path)
 
     def _remove_stale(self, path: Path) -> None:
+        """Older entries of this scene + config, and temporaries left by killed processes."""
         scene_token, cfg_key, _ = path.stem.rsplit("-", 2)
-        for old in self.dir.glob(f"{scene_token}-{cfg_key}-*.npy"):
-            if old != path:
-                try:
-                    old.unlink()
-                except OSError:
-                    pass
+        stale = [p for p in self.dir.glob(f"{scene_token}-{cfg_key}-*.npy") if p != path]
+        for tmp in self.dir.glob(f".{scene_token}-{cfg_key}-*.tmp"):
+            try:
+                os.kill(int(tmp.name.split(".")[-3]), 0)  # its writer is still running
+            except (ProcessLookupError, ValueError, IndexError):
+                stale.append(tmp)
+            except OSError:
+                pass
+        for old in stale:
+            try:
+                old.unlink()
+            except OSError:
+                pass

@@ -1,10 +1,11 @@
-"""Camera image decoding and PF-Track's resize + bottom crop (Pillow, thread-parallel)."""
+"""Camera image decoding and PF-Track's resize + bottom crop (Pillow + OpenCV, thread-parallel)."""
 from __future__ import annotations
 
 import os
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+import cv2
 import numpy as np
 from PIL import Image
 
@@ -37,9 +38,10 @@ def decode_resized(path: Path, final_size, resize_scale, *, file: str, token: st
                    expect_wh=None) -> np.ndarray:
     """Decode, resize and crop one image -> [fH, fW, 3] uint8 RGB (``final_size=None``: no resize).
 
-    JPEGs are decoded at a reduced DCT scale when the resize shrinks them by 2x or more
-    (Pillow ``draft``), then resized bilinearly (antialiased) to the exact size; the crop
-    pads with zeros where the window leaves the resized image.
+    Pillow decodes (it reports truncated files; JPEGs are decoded at a reduced DCT scale when
+    the resize shrinks them by 2x or more, ``draft``), OpenCV resizes to the exact size (area
+    averaging when shrinking, bilinear when enlarging); the crop pads with zeros where the
+    window leaves the resized image.
     """
     try:
         with Image.open(path) as im:
@@ -52,11 +54,11 @@ def decode_resized(path: Path, final_size, resize_scale, *, file: str, token: st
             (nw, nh), (x0, y0), _ = resize_crop(w, h, final_size, resize_scale)
             if im.format == "JPEG" and nw * 2 <= w and nh * 2 <= h:
                 im.draft("RGB", (nw, nh))
-            im = im.convert("RGB")
-            if im.size != (nw, nh):
-                im = im.resize((nw, nh), Image.BILINEAR)
+            arr = np.asarray(im.convert("RGB"))
+            if arr.shape[1::-1] != (nw, nh):
+                shrink = nw < arr.shape[1]
+                arr = cv2.resize(arr, (nw, nh), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
             fw, fh = int(final_size[0]), int(final_size[1])
-            arr = np.asarray(im)
     except FileNotFoundError:
         raise DatasetError("camera image missing", file=file, token=token, field="filename", value=filename) from None
     except DatasetError:

@@ -65,7 +65,7 @@ class LoaderConfig:
             raise ValueError("cameras must name at least one channel")
 
     def preprocess_key(self) -> dict:
-        return dict(final_size=list(self.final_size), resize_scale=self.resize_scale, method="pil-draft-bilinear")
+        return dict(final_size=list(self.final_size), resize_scale=self.resize_scale, method="pil-draft+cv2-area/linear")
 
 
 def split_scene_names(tables: Tables, split: str) -> list[str]:

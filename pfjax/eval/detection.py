@@ -117,14 +117,15 @@ def calc_tp(md: dict, min_recall: float, name: str) -> float:
     return 1.0 if last < first else float(np.mean(md[name][first:last + 1]))
 
 
-def evaluate_detection(dataroot, version: str, split: str, results, tables: Tables | None = None) -> dict:
+def evaluate_detection(dataroot, version: str, split: str, results, tables: Tables | None = None,
+                       source=None) -> dict:
     """The devkit's detection ``metrics_summary.json`` (same keys) for a results file path or dict."""
     t0 = time.time()
     cfg = CONFIG
     tables = tables or Tables(dataroot, version)
     data = results if isinstance(results, dict) else read_results(results)
     tokens = tables.split_sample_tokens(split)
-    pred = parse_results(data, tokens, "detection", path=None if isinstance(results, dict) else str(results))
+    pred = parse_results(data, tokens, "detection", path=source if isinstance(results, dict) else str(results))
     if split not in ("train", "val", "test", "mini_train", "mini_val"):
         pred = {t: pred[t] for t in tokens}
     gt = tables.load_gt(tokens, "detection")

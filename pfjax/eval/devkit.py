@@ -90,7 +90,7 @@ def run(job):
             summary = ev.main(plot_examples=0, render_curves=False)
     summary["_wall_s"] = time.time() - t0
     summary["_load_s"] = load_s[(job["dataroot"], job["version"])]
-    return summary
+    return json.loads(json.dumps(summary))
 
 if workers > 1:
     with mp.get_context("fork").Pool(workers) as pool:

@@ -185,7 +185,8 @@ def summarize(mds: dict, cfg: dict = CONFIG) -> dict:
     return out
 
 
-def evaluate_tracking(dataroot, version: str, split: str, results, tables: Tables | None = None) -> dict:
+def evaluate_tracking(dataroot, version: str, split: str, results, tables: Tables | None = None,
+                       source=None) -> dict:
     """The devkit's ``metrics_summary.json`` (same keys) for a results file path or dict.
 
     Extra key ``_metric_data``: class -> per-threshold arrays (for curves); drop it to compare.
@@ -194,7 +195,7 @@ def evaluate_tracking(dataroot, version: str, split: str, results, tables: Table
     tables = tables or Tables(dataroot, version)
     data = results if isinstance(results, dict) else read_results(results)
     tokens = tables.split_sample_tokens(split)
-    pred = parse_results(data, tokens, "tracking", path=None if isinstance(results, dict) else str(results))
+    pred = parse_results(data, tokens, "tracking", path=source if isinstance(results, dict) else str(results))
     if split not in ("train", "val", "test", "mini_train", "mini_val"):
         pred = {t: pred[t] for t in tokens}  # the devkit's custom-split loader keeps split order
     gt = tables.load_gt(tokens, "tracking")

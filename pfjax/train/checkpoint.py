@@ -8,6 +8,10 @@ the next start. The last ``keep`` checkpoints are kept.
 """
 from __future__ import annotations
 
+import os
+import signal
+import threading
+import time
 from pathlib import Path
 
 import jax
@@ -19,6 +23,17 @@ from pfjax.errors import DatasetError
 
 def _state_items(state):
     return dict(params=state.params, train=dict(step=state.step, opt_state=state.opt_state, rng=state.rng))
+
+
+def _kill_when_temporary_appears(directory: Path):
+    """Test hook (env PFJAX_TEST_SIGKILL_IN_SAVE=<step>): SIGKILL this process as soon as the
+    save of that step has started writing (its temporary directory exists), not yet complete."""
+    def watch():
+        while True:
+            if any("tmp" in p.name for p in directory.iterdir()):
+                os.kill(os.getpid(), signal.SIGKILL)
+            time.sleep(0.0005)
+    threading.Thread(target=watch, daemon=True).start()
 
 
 class Checkpoints:
@@ -37,6 +52,8 @@ class Checkpoints:
         if step in set(self.manager.all_steps()):
             return step
         items = _state_items(state)
+        if os.environ.get("PFJAX_TEST_SIGKILL_IN_SAVE") == str(step):
+            _kill_when_temporary_appears(self.directory)
         self.manager.save(step, args=ocp.args.Composite(
             params=ocp.args.StandardSave(items["params"]), train=ocp.args.StandardSave(items["train"]),
             meta=ocp.args.JsonSave(dict(meta, step=step))), force=True)

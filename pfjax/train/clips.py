@@ -47,10 +47,11 @@ def batch_positions(num_clips: int, batch_size: int, step: int, seed: int):
 
 
 def augment_matrix(scale_xy, offset_xy):
-    """4x4 pixel transform applied on the left of lidar2img: resize by (sx, sy) then crop at (x0, y0)."""
+    """4x4 transform applied on the left of lidar2img (rows give (u*d, v*d, d, 1)): resize by
+    (sx, sy) then crop at (x0, y0), i.e. u' = sx * u - x0 (pixel-corner convention)."""
     (sx, sy), (x0, y0) = scale_xy, offset_xy
     a = np.eye(4, dtype=np.float64)
-    a[0, 0], a[1, 1], a[0, 3], a[1, 3] = sx, sy, -x0, -y0
+    a[0, 0], a[1, 1], a[0, 2], a[1, 2] = sx, sy, -x0, -y0
     return a
 
 

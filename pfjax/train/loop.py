@@ -73,6 +73,7 @@ def train(cfg, *, workdir, dataroot=None, version=None, steps=None, init=None, s
                                       version=version, steps=total, init=str(init) if init else None))
     if lead:
         (workdir / "config.json").write_text(json.dumps(record, indent=2) + "\n")
+    S._model()  # import the model outside any trace (its modules hold jnp constants)
     tx = optim.make_optimizer(t, t.total_steps)
     mesh = S.make_mesh()
     rng = jax.random.key(cfg.seed)
@@ -84,8 +85,11 @@ def train(cfg, *, workdir, dataroot=None, version=None, steps=None, init=None, s
         state = ckpts.restore(abstract)
         log(f"pfjax train: resuming from step {start}")
     else:
-        params = checkpoint.load_params(init, abstract.params) if init else None
-        state = S.init_train_state(cfg, rng, tx, params=params)
+        if init:
+            params = checkpoint.load_params(init, abstract.params)
+            state = jax.jit(lambda r, p: S.init_train_state(cfg, r, tx, params=p))(rng, params)
+        else:
+            state = jax.jit(lambda r: S.init_train_state(cfg, r, tx))(rng)
         start = 0
     state = S.put_replicated(jax.device_get(state), mesh)
     step_fn = S.make_train_step(cfg, tx, mesh=mesh)
@@ -131,6 +135,7 @@ def train(cfg, *, workdir, dataroot=None, version=None, steps=None, init=None, s
                     break
                 if step % t.checkpoint_every == 0:
                     ckpts.save(state, meta)
+                    tick = time.perf_counter()
         if code == 0:
             ckpts.save(state, meta)
             if stop["sigint"]:

@@ -33,19 +33,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="written image size WxH (default %dx%d)" % DEFAULT_RESOLUTION)
     parser.add_argument("--difficulty", choices=("easy", "default", "hard"), default="default",
                         help="object density, occluder density, annotation range and haze")
+    parser.add_argument("--workers", type=int, default=1, help="parallel scene processes (same output)")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def run(args) -> int:
+    import sys
+
     from pfjax.world.generate import generate
-    summary = generate(args.out, scenes=args.scenes, val_scenes=args.val_scenes, samples=args.samples,
-                       seed=args.seed, resolution=args.resolution, difficulty=args.difficulty,
-                       progress=not (args.quiet or args.json))
+    try:
+        summary = generate(args.out, scenes=args.scenes, val_scenes=args.val_scenes, samples=args.samples,
+                           seed=args.seed, resolution=args.resolution, difficulty=args.difficulty,
+                           progress=not (args.quiet or args.json), workers=args.workers)
+    except ValueError as e:
+        print(f"pfjax world: error: {e}", file=sys.stderr)
+        return 2
     if args.json:
         print(json.dumps(summary, indent=1))
     elif not args.quiet:
         for k in ("scenes", "train", "val", "samples", "instances", "annotations", "zero_point_annotations",
-                  "seconds_per_scene", "megabytes_per_scene"):
+                  "seconds_per_scene", "cpu_seconds_per_scene", "megabytes_per_scene"):
             print(f"  {k}: {summary[k]}")
     return 0

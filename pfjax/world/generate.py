@@ -10,6 +10,7 @@ generator arguments, used by ``render_ids`` to rebuild a scene).
 """
 from __future__ import annotations
 
+import functools
 import json
 import time
 from pathlib import Path
@@ -67,14 +68,41 @@ def _annotate(scene, resolution, images=None):
     return dict(active=active, visibility=vis, lidar=lidar, radar=radar)
 
 
+def _write_scene(job):
+    """Build, render and write one scene's files; returns (table records, (wall s, CPU s))."""
+    out, seed, name, split, index, samples, difficulty, resolution = job
+    out = Path(out)
+    t0, c0 = time.perf_counter(), time.process_time()
+    scene = build_scene(seed, split, index, name, samples, difficulty, resolution)
+    ts0 = TB.BASE_TIMESTAMP + ((0 if split == "train" else 1000) + index) * 1_000_000_000
+    jpgs = {}
+    ann = _annotate(scene, resolution, images=lambda k, ch, img: jpgs.__setitem__((k, ch), img))
+    recs, files = TB.scene_records(scene, seed, resolution, ts0, ann)
+    for k in range(samples):
+        for ch in CAMERAS:
+            sd_tok = TB.token(seed, "sample_data", name, ch, k)
+            cv2.imwrite(str(out / files[sd_tok]), jpgs[(k, ch)], [cv2.IMWRITE_JPEG_QUALITY, 90])
+        _PLACEHOLDER_CLOUD.tofile(str(out / files[TB.token(seed, "sample_data", name, "LIDAR_TOP", k)]))
+    cv2.imwrite(str(out / recs["map"][0]["filename"]), R.drivable_mask(scene.road, scene.map_size))
+    return recs, (time.perf_counter() - t0, time.process_time() - c0)
+
+
 def generate(out, scenes: int = 4, val_scenes: int = 2, samples: int = 40, seed: int = 0,
-             resolution=DEFAULT_RESOLUTION, difficulty: str = "default", progress: bool = True) -> dict:
-    """Write the world to ``out``; returns a summary dict (counts, seconds, bytes)."""
+             resolution=DEFAULT_RESOLUTION, difficulty: str = "default", progress: bool = True,
+             workers: int = 1) -> dict:
+    """Write the world to ``out``; returns a summary dict (counts, seconds, bytes).
+
+    ``workers`` > 1 renders scenes in parallel processes; the output is byte-identical.
+    """
     from tqdm import tqdm
     if difficulty not in DIFFICULTY:
         raise ValueError(f"difficulty must be one of {sorted(DIFFICULTY)}, got {difficulty!r}")
     if samples < 2:
         raise ValueError("samples must be >= 2")
+    if scenes < 0 or val_scenes < 0 or scenes + val_scenes == 0:
+        raise ValueError(f"need at least one scene, got scenes={scenes}, val_scenes={val_scenes}")
+    if min(resolution) < 16:
+        raise ValueError(f"resolution must be at least 16x16, got {resolution}")
     out = Path(out)
     resolution = (int(resolution[0]), int(resolution[1]))
     names = scene_names(scenes, val_scenes)
@@ -84,24 +112,19 @@ def generate(out, scenes: int = 4, val_scenes: int = 2, samples: int = 40, seed:
     tables = {t: [] for t in TB.TABLES}
     tables.update(TB.fixed_tables(seed))
     start = time.perf_counter()
-    per_scene = []
-    for gi, (name, split, index) in enumerate(tqdm(names, desc="world", unit="scene", disable=not progress)):
-        t0 = time.perf_counter()
-        scene = build_scene(seed, split, index, name, samples, difficulty, resolution)
-        ts0 = TB.BASE_TIMESTAMP + ((0 if split == "train" else 1000) + index) * 1_000_000_000
-        jpgs = {}
-        ann = _annotate(scene, resolution, images=lambda k, ch, img: jpgs.__setitem__((k, ch), img))
-        recs, files = TB.scene_records(scene, seed, resolution, ts0, ann)
-        for k in range(samples):
-            for ch in CAMERAS:
-                sd_tok = TB.token(seed, "sample_data", name, ch, k)
-                cv2.imwrite(str(out / files[sd_tok]), jpgs[(k, ch)], [cv2.IMWRITE_JPEG_QUALITY, 90])
-            _PLACEHOLDER_CLOUD.tofile(str(out / files[TB.token(seed, "sample_data", name, "LIDAR_TOP", k)]))
-        cv2.imwrite(str(out / recs["map"][0]["filename"]), R.drivable_mask(scene.road, scene.map_size))
+    jobs = [(str(out), seed, name, split, index, samples, difficulty, resolution) for name, split, index in names]
+    if workers > 1 and len(jobs) > 1:
+        import multiprocessing as mp
+        with mp.get_context("spawn").Pool(min(workers, len(jobs))) as pool:
+            results = list(tqdm(pool.imap(_write_scene, jobs), total=len(jobs), desc="world", unit="scene",
+                                disable=not progress))
+    else:
+        results = [_write_scene(j) for j in tqdm(jobs, desc="world", unit="scene", disable=not progress)]
+    per_scene = [r[1] for r in results]
+    for recs, _ in results:  # scene order, whatever the worker order
         for t in TB.TABLES:
             if t not in ("category", "attribute", "visibility", "sensor"):
                 tables[t].extend(recs[t])
-        per_scene.append(time.perf_counter() - t0)
     TB.write_tables(out / VERSION, tables)
     splits = {"train": [n for n, s, _ in names if s == "train"], "val": [n for n, s, _ in names if s == "val"]}
     (out / "splits.json").write_text(json.dumps(splits, indent=1))
@@ -115,17 +138,24 @@ def generate(out, scenes: int = 4, val_scenes: int = 2, samples: int = 40, seed:
                    instances=len(tables["instance"]), annotations=len(tables["sample_annotation"]),
                    zero_point_annotations=sum(a["num_lidar_pts"] == 0 for a in tables["sample_annotation"]),
                    resolution=list(resolution), difficulty=difficulty, seconds=round(seconds, 2),
-                   seconds_per_scene=round(float(np.mean(per_scene)), 3) if per_scene else 0.0,
+                   seconds_per_scene=round(float(np.mean([p[0] for p in per_scene])), 3),
+                   cpu_seconds_per_scene=round(float(np.mean([p[1] for p in per_scene])), 3),
                    megabytes=round(size / 1e6, 2), megabytes_per_scene=round(size / 1e6 / max(len(names), 1), 2))
     if progress:
-        print(f"pfjax world: {summary['scenes']} scenes in {seconds:.1f} s "
-              f"({summary['seconds_per_scene']:.2f} s/scene), {summary['megabytes']:.1f} MB -> {out}")
+        print(f"pfjax world: {summary['scenes']} scenes in {seconds:.1f} s ({summary['seconds_per_scene']:.2f} s/scene, "
+              f"{summary['cpu_seconds_per_scene']:.2f} CPU s/scene), {summary['megabytes']:.1f} MB -> {out}")
     return summary
 
 
 def rebuild_scene(dataroot, scene_name: str):
     """The in-memory Scene behind a generated scene (from ``pfjax_world.json``) and its resolution."""
-    meta = json.loads((Path(dataroot) / "pfjax_world.json").read_text())
+    meta = (Path(dataroot) / "pfjax_world.json").read_text()
+    return _rebuild(meta, scene_name)
+
+
+@functools.lru_cache(maxsize=8)
+def _rebuild(meta_text: str, scene_name: str):
+    meta = json.loads(meta_text)
     split, index = meta["scenes"][scene_name]
     res = tuple(meta["resolution"])
     return build_scene(meta["seed"], split, index, scene_name, meta["samples"], meta["difficulty"], res), res
@@ -134,6 +164,7 @@ def rebuild_scene(dataroot, scene_name: str):
 def render_ids(dataroot, scene_name: str, frame: int, channel: str) -> dict:
     """Re-render one camera view of a generated world with its instance-id map.
 
+    The rebuilt scene is cached (a few scenes), so looping over frames and cameras is cheap.
     Returns ``render_view``'s dict plus ``instance_tokens``: {id: instance token} for the
     object ids present in the view that are annotated at this frame (ids are i + 1 for
     scene object i; 0 = sky/ground; negative = unannotated occluders).

@@ -1,7 +1,7 @@
 """Camera rendering of a synthetic scene with OpenCV, plus the per-pixel instance-id map.
 
     from pfjax.world import render_view
-    out = render_view(scene, frame, "CAM_FRONT", (W, H))
+    out = render_view(scene, frame, "CAM_FRONT")  # at the written resolution
     out["image"]       # uint8 [H, W, 3], BGR (what cv2.imwrite wrote as the JPEG)
     out["ids"]         # int32 [H, W]: 0 sky/ground, i + 1 = scene object i, < 0 occluders
     out["visible_px"]  # int [N] pixels of each object in this view
@@ -155,12 +155,16 @@ def _frame_geometry(scene, frame):
     return geo
 
 
-def render_view(scene, frame: int, channel: str, resolution) -> dict:
-    """Render camera `channel` at keyframe `frame`; see the module docstring for the outputs."""
-    w, h = resolution
+def render_view(scene, frame: int, channel: str, resolution=None) -> dict:
+    """Render camera `channel` at keyframe `frame`; see the module docstring for the outputs.
+
+    ``resolution`` (W, H) defaults to the scene's written resolution; another size scales
+    the intrinsics with it (as the written calibration would be).
+    """
+    w, h = resolution if resolution is not None else scene.resolution
     st = scene.style
     cal = scene.rig[channel]
-    k = cal["camera_intrinsic"]
+    k = np.diag([w / scene.resolution[0], h / scene.resolution[1], 1.0]) @ cal["camera_intrinsic"]
     ego = ego_pose_matrix([*scene.ego_xy[frame], 0.0], scene.ego_yaw[frame])
     cam2world = ego @ cal["sensor2ego"]
     w2c = invert_transform(cam2world)
@@ -241,6 +245,7 @@ def render_view(scene, frame: int, channel: str, resolution) -> dict:
     hulls = {}
     fill = cv2.fillConvexPoly
     zbuf = np.zeros((h, w), np.float32)  # inverse depth, 0 = infinitely far
+    face = np.full((h, w), -1, np.int32)  # index of the face polygon that won each pixel
     detail = np.full((h, w), -1, np.int32)  # index of the detail polygon painted last per pixel
     us, vs = np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32)
     for p in np.flatnonzero(keep).tolist():
@@ -266,15 +271,18 @@ def render_view(scene, frame: int, channel: str, resolution) -> dict:
         mask = np.zeros((y1 - y0 + 1, x1 - x0 + 1), np.uint8)
         fill(mask, pts - np.array([x0 * 16, y0 * 16], np.int32), 1, cv2.LINE_8, 4)
         m0, m1, m2 = zplane[p]
-        iz = (m0 * us[x0:x1 + 1])[None, :] + (m1 * vs[y0:y1 + 1] + m2)[:, None]
+        iz = np.add.outer(m1 * vs[y0:y1 + 1] + m2, m0 * us[x0:x1 + 1])
         z_r = zbuf[y0:y1 + 1, x0:x1 + 1]
-        win = mask.view(np.bool_) & (iz > z_r)
-        np.copyto(z_r, iz, where=win)
-        np.copyto(ids[y0:y1 + 1, x0:x1 + 1], pid_l[p], where=win)
-        np.copyto(img[y0:y1 + 1, x0:x1 + 1], cols_u8[p], where=win[..., None])
+        win = cv2.bitwise_and(cv2.compare(iz, z_r, cv2.CMP_GT), mask)  # 0 / 1
+        cv2.copyTo(iz, win, z_r)  # in place on the view
+        wb = win.view(np.bool_)
+        ids[y0:y1 + 1, x0:x1 + 1][wb] = pid_l[p]
+        face[y0:y1 + 1, x0:x1 + 1][wb] = p
         if owner_l[p] >= 0:
             hulls.setdefault(owner_l[p], []).append(uv)
     # details show where their own box won the depth test (nearer boxes' details are painted last)
+    flat = np.flatnonzero(face >= 0)
+    img.reshape(-1, 3)[flat] = cols_u8[face.ravel()[flat]]
     flat = np.flatnonzero(detail >= 0)
     sel = detail.ravel()[flat]
     ok = pid[sel] == ids.ravel()[flat]

@@ -70,6 +70,7 @@ class Scene:
     rig: dict = field(default_factory=dict)
     style: dict = field(default_factory=dict)
     annotation_range: float = 60.0
+    resolution: tuple = (800, 450)  # the written image size the rig's intrinsics are for
 
 
 class _Agents:
@@ -205,7 +206,7 @@ def build_scene(seed: int, split: str, index: int, name: str, samples: int = 40,
         cursor = lo + rng.exponential(10 / density)
         while cursor < hi:
             direction = rng.choice([-1, 1])
-            s, d, ry, at = _walker(rng, T, cursor, side * rng.uniform(10.3, 12.6), direction, rng.random() < 0.2)
+            s, d, ry, at = _walker(rng, T, cursor, side * rng.uniform(10.4, 11.8), direction, rng.random() < 0.2)
             agents.add("human.pedestrian.adult", s, d, ry, at)
             cursor += rng.exponential(12 / density) + 1.0
     for s_l, t0, t1 in lights:
@@ -237,8 +238,8 @@ def build_scene(seed: int, split: str, index: int, name: str, samples: int = 40,
                            "vehicle.parked", wlh=size)
             cursor += size[1] + rng.uniform(1, 5)
         for _ in range(rng.poisson(3 * density)):
-            agents.add("vehicle.bicycle", rng.uniform(lo, hi), side * 12.7, np.pi / 2 + rng.normal(0, 0.1),
-                       "cycle.without_rider")
+            agents.add("vehicle.bicycle", rng.uniform(lo, hi), side * 12.75, rng.choice([0, np.pi]) + rng.normal(0, 0.05),
+                       "cycle.without_rider")  # parked along the building line, clear of walkers
     occ = _occluders(rng, road, lo - 60, hi + 80, occ_density)
     # road -> global coordinates.
     cats = [r[0] for r in agents.rows]
@@ -254,7 +255,8 @@ def build_scene(seed: int, split: str, index: int, name: str, samples: int = 40,
                  ego_xy=np.stack([ex, ey], -1), ego_yaw=eh, category=cats, wlh=wlh,
                  color=np.stack([r[2] for r in agents.rows]), center=center, yaw=yaw,
                  attribute=np.stack([r[6] for r in agents.rows], 1), road=road, map_size=map_size,
-                 rig=make_rig(rng, resolution), style=style, annotation_range=ann_range, **occ)
+                 rig=make_rig(rng, resolution), style=style, annotation_range=ann_range,
+                 resolution=(int(resolution[0]), int(resolution[1])), **occ)
 
 
 def _occluders(rng, road, lo, hi, density):

@@ -1,0 +1,248 @@
+"""Measure tracker throughput, compile time, memory and FLOPs (issue 3, BENCHMARKS.md).
+
+    pfjax bench [--quick] [--json] [--config cpu_default] [--paper]
+
+For the config (default cpu_default, 6 cameras) on synthetic frames with random weights:
+frames/s of the jitted ``lax.scan`` and of the per-frame Python loop (same run), compile
+time of the scan (separately), ``vmap`` over 1/2/4 scenes, peak RSS at T=40 and T=400
+(each in a fresh subprocess, frames streamed in chunks of 40 through the same compiled
+scan, the tracker state carried), FLOPs per frame from XLA's cost analysis of one compiled
+step, and this machine's measured fp32 matmul GFLOP/s. ``--paper`` adds paper_s/paper_f
+parameter counts and FLOPs/frame (cost analysis of the lowered step, no execution).
+
+``--json`` prints one object: scan_fps, loop_fps, vmap_fps_per_scene ({scenes: frames/s of
+each scene, i.e. total scene-frames/s divided by scenes}), vmap_total_fps ({scenes: total
+scene-frames/s}), peak_rss_mb ({T: MB}), flops_per_frame, matmul_gflops, compile_s, ...
+``--quick``: T=8 scans, vmap 1/2, RSS at T=8 and T=80 (smaller but the same measurements).
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+
+
+def add_arguments(p):
+    p.add_argument("--quick", action="store_true", help="small, fast run (same measurements)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--config", default="cpu_default")
+    p.add_argument("--paper", action="store_true", help="also paper_s/paper_f params and FLOPs/frame")
+    p.add_argument("--reps", type=int, default=None)
+    p.add_argument("--rss-child", type=int, default=None, help=argparse_suppress())
+
+
+def argparse_suppress():
+    import argparse
+    return argparse.SUPPRESS
+
+
+def synthetic_frames(cfg, T, seed=0):
+    import numpy as np
+
+    from pfjax import geometry
+
+    rng = np.random.default_rng(seed)
+    m = cfg.model
+    w, h = m.image_size
+    cams = []
+    for i in range(m.num_cameras):
+        yaw = 2 * np.pi * i / m.num_cameras
+        r = np.stack([[np.sin(yaw), -np.cos(yaw), 0.0], [0.0, 0.0, -1.0], [np.cos(yaw), np.sin(yaw), 0.0]])
+        e = np.eye(4)
+        e[:3, :3] = r
+        e[:3, 3] = -r @ np.array([0.0, 0.0, 1.6])
+        k = np.eye(4)
+        k[0, 0] = k[1, 1] = w / 2
+        k[0, 2], k[1, 2] = w / 2, h / 2
+        cams.append(k @ e)
+    step = geometry.invert_transform(geometry.make_transform(np.array([2.0, 0.0, 0.0]),
+                                                             geometry.yaw_to_quaternion(0.02)))
+    prev2cur = np.repeat(step[None], T, 0).astype(np.float32)
+    prev2cur[0] = np.eye(4)
+    return dict(images=rng.integers(0, 256, (T, m.num_cameras, h, w, 3), dtype=np.uint8),
+                lidar2img=np.repeat(np.asarray(cams, np.float32)[None], T, 0),
+                prev2cur=prev2cur, timestamp=(np.arange(T) * 0.5).astype(np.float32))
+
+
+def _best(fn, reps):
+    times = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def matmul_gflops(n=2048, reps=5):
+    import jax
+    import jax.numpy as jnp
+
+    a = jax.random.normal(jax.random.PRNGKey(0), (n, n), jnp.float32)
+    b = jax.random.normal(jax.random.PRNGKey(1), (n, n), jnp.float32)
+    f = jax.jit(lambda a, b: a @ b)
+    f(a, b).block_until_ready()
+    t = _best(lambda: f(a, b).block_until_ready(), reps)
+    return 2 * n ** 3 / t / 1e9
+
+
+def step_flops(cfg, params=None, compile=True):
+    """XLA cost-analysis FLOPs of one tracker step (compiled, or only lowered)."""
+    import jax
+
+    from pfjax import models, tracker
+
+    if params is None:
+        params = jax.eval_shape(lambda r: models.init(r, cfg), jax.random.PRNGKey(0))
+    state = jax.eval_shape(lambda: tracker.init_state(cfg))
+    frame = jax.eval_shape(lambda: models.dummy_frame(cfg))
+    lowered = jax.jit(lambda p, s, f: tracker.step(p, cfg, s, f)).lower(params, state, frame)
+    ca = lowered.compile().cost_analysis() if compile else lowered.cost_analysis()
+    if isinstance(ca, (list, tuple)):
+        ca = ca[0]
+    return float(ca.get("flops", float("nan"))) if ca else float("nan")
+
+
+def param_count(cfg):
+    import jax
+    import numpy as np
+
+    from pfjax import models
+
+    shapes = jax.eval_shape(lambda r: models.init(r, cfg), jax.random.PRNGKey(0))
+    return int(sum(np.prod(x.shape) for x in jax.tree_util.tree_leaves(shapes)))
+
+
+def _peak_rss_child(cfg_name, T, chunk):
+    """Run in a fresh process: T frames streamed in chunks through one compiled scan."""
+    import resource
+
+    import jax
+
+    from pfjax import models, tracker
+    from pfjax.configs import get_config
+
+    cfg = get_config(cfg_name)
+    params = models.init(jax.random.PRNGKey(0), cfg)
+    state = tracker.init_state(cfg)
+    n = 0
+    while n < T:
+        frames = synthetic_frames(cfg, chunk, seed=n)
+        state, out = tracker.track_sequence(params, cfg, frames, state=state)
+        jax.block_until_ready(out)
+        del frames, out
+        n += chunk
+    assert int(state.frame_index) == n
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def peak_rss(cfg_name, T, chunk):
+    cmd = [sys.executable, "-m", "pfjax.bench", "--config", cfg_name, "--rss-child", str(T), "--reps", str(chunk)]
+    out = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ), check=True)
+    return float(out.stdout.strip().splitlines()[-1])
+
+
+def run(args) -> int:
+    if args.rss_child is not None:
+        print(_peak_rss_child(args.config, args.rss_child, args.reps or 40))
+        return 0
+
+    import platform
+
+    import jax
+    import numpy as np
+
+    from pfjax import models, tracker
+    from pfjax.configs import get_config
+
+    cfg = get_config(args.config)
+    quick = args.quick
+    T = 8 if quick else 40
+    reps = args.reps or (2 if quick else 3)
+    scenes_list = (1, 2) if quick else (1, 2, 4)
+    rss_T = (8, 80) if quick else (40, 400)
+    log = (lambda *a: None) if args.json else (lambda *a: print(*a, file=sys.stderr, flush=True))
+    res = dict(config=cfg.name, T=T, cameras=cfg.model.num_cameras, image_size=list(cfg.model.image_size),
+               machine=f"{platform.processor() or platform.machine()}, {os.cpu_count()} cpus",
+               jax=jax.__version__, backend=jax.default_backend())
+
+    res["matmul_gflops"] = matmul_gflops(1024 if quick else 2048)
+    log(f"matmul fp32: {res['matmul_gflops']:.1f} GFLOP/s")
+    params = models.init(jax.random.PRNGKey(0), cfg)
+    res["params"] = int(sum(np.prod(x.shape) for x in jax.tree_util.tree_leaves(params)))
+    frames = synthetic_frames(cfg, T)
+    rng = jax.random.PRNGKey(0)
+
+    # Scan: compile separately, then time the compiled executable.
+    t0 = time.perf_counter()
+    compiled = tracker.sequence._track_sequence.lower(params, cfg, frames, rng, None).compile()
+    res["compile_s"] = time.perf_counter() - t0
+    ca = compiled.cost_analysis()
+    ca = ca[0] if isinstance(ca, (list, tuple)) else ca
+    dev_frames = jax.device_put(frames)
+    jax.block_until_ready(compiled(params, dev_frames, rng, None))
+    t_scan = _best(lambda: jax.block_until_ready(compiled(params, dev_frames, rng, None)), reps)
+    res["scan_fps"] = T / t_scan
+    log(f"scan: compile {res['compile_s']:.1f} s, {res['scan_fps']:.2f} frames/s")
+
+    # Per-frame loop (jit_step compiled by a warm-up frame first).
+    t0 = time.perf_counter()
+    tracker.track_loop(params, cfg, {k: v[:1] for k, v in frames.items()})
+    res["loop_compile_s"] = time.perf_counter() - t0
+    t_loop = _best(lambda: tracker.track_loop(params, cfg, frames), reps)
+    res["loop_fps"] = T / t_loop
+    res["scan_over_loop"] = res["scan_fps"] / res["loop_fps"]
+    log(f"loop: {res['loop_fps']:.2f} frames/s (scan/loop {res['scan_over_loop']:.2f}x)")
+
+    # vmap over S scenes.
+    res["vmap_total_fps"], res["vmap_fps_per_scene"], res["vmap_compile_s"] = {}, {}, {}
+    for S in scenes_list:
+        fs = {k: np.stack([v] * S) for k, v in synthetic_frames(cfg, T, seed=1).items()}
+        fs["images"] = np.stack([synthetic_frames(cfg, T, seed=10 + s)["images"] for s in range(S)])
+        t0 = time.perf_counter()
+        comp = tracker.sequence._track_scenes.lower(params, cfg, fs, rng).compile()
+        res["vmap_compile_s"][S] = time.perf_counter() - t0
+        dfs = jax.device_put(fs)
+        jax.block_until_ready(comp(params, dfs, rng))
+        t = _best(lambda: jax.block_until_ready(comp(params, dfs, rng)), reps)
+        res["vmap_total_fps"][S] = S * T / t
+        res["vmap_fps_per_scene"][S] = T / t
+        log(f"vmap {S}: {S * T / t:.2f} scene-frames/s total, {T / t:.2f} frames/s per scene")
+
+    # FLOPs per frame (one compiled step) vs the scan's total.
+    res["flops_per_frame"] = step_flops(cfg, params)
+    res["scan_flops_cost_analysis"] = float(ca.get("flops", float("nan"))) if ca else float("nan")
+    res["achieved_gflops_scan"] = res["flops_per_frame"] * res["scan_fps"] / 1e9
+    res["fraction_of_matmul"] = res["achieved_gflops_scan"] / res["matmul_gflops"]
+    log(f"FLOPs/frame {res['flops_per_frame'] / 1e9:.2f} G -> {res['achieved_gflops_scan']:.1f} GFLOP/s "
+        f"({100 * res['fraction_of_matmul']:.0f}% of matmul)")
+
+    # Peak RSS in fresh processes.
+    res["peak_rss_mb"] = {}
+    for TT in rss_T:
+        res["peak_rss_mb"][TT] = peak_rss(cfg.name, TT, rss_T[0])
+        log(f"peak RSS T={TT}: {res['peak_rss_mb'][TT]:.0f} MB")
+
+    if args.paper:
+        res["paper"] = {}
+        for name in ("paper_s", "paper_f"):
+            pc = get_config(name)
+            res["paper"][name] = dict(params=param_count(pc), flops_per_frame=step_flops(pc, compile=False))
+            log(f"{name}: {res['paper'][name]['params'] / 1e6:.1f} M params, "
+                f"{res['paper'][name]['flops_per_frame'] / 1e9:.1f} GFLOP/frame")
+
+    if args.json:
+        print(json.dumps(res))
+    else:
+        for k, v in res.items():
+            print(f"{k}: {v}")
+    return 0
+
+
+if __name__ == "__main__":
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="pfjax bench", description=__doc__)
+    add_arguments(parser)
+    sys.exit(run(parser.parse_args()))

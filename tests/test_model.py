@@ -1,0 +1,113 @@
+"""Model shapes and switches at shape level (jax.eval_shape: no compute), paper configs."""
+import dataclasses
+
+import jax
+import numpy as np
+import pytest
+
+from pfjax import models, tracker
+from pfjax.configs import CONFIGS, get_config, override
+
+RNG = jax.random.PRNGKey(0)
+
+
+def param_shapes(cfg):
+    return jax.eval_shape(lambda r: models.init(r, cfg), RNG)
+
+
+def count(tree):
+    return sum(int(np.prod(x.shape)) for x in jax.tree_util.tree_leaves(tree))
+
+
+def forward_shapes(cfg, train=False):
+    p = param_shapes(cfg)
+    return jax.eval_shape(
+        lambda p, r: models.frame_forward(p, cfg, tracker.init_state(cfg), models.dummy_frame(cfg),
+                                          train=train, rng=r), p, RNG)[0]
+
+
+def step_shapes(cfg):
+    p = param_shapes(cfg)
+    return jax.eval_shape(lambda p: tracker.step(p, cfg, tracker.init_state(cfg), models.dummy_frame(cfg)), p)
+
+
+def check_outputs(cfg, out):
+    m, K = cfg.model, cfg.tracker.num_slots
+    Q, L, F, H, C = m.num_queries + K, m.num_decoder_layers, m.fut_len, m.hist_len, m.embed_dim
+    assert out.cls_logits.shape == (L, Q, 10) and out.boxes.shape == (L, Q, 10)
+    assert out.refined_logits.shape == (Q, 10) and out.refined_boxes.shape == (Q, 10)
+    assert out.motion.shape == (Q, F, 2)
+    assert out.features.shape == (Q, C) and out.decoded_features.shape == (Q, C)
+    assert out.query_ref.shape == (Q, 3) and out.refined_ref.shape == (Q, 3)
+    assert out.queue_feat.shape == (Q, H, C) and out.queue_mask.shape == (Q, H)
+    assert out.valid.shape == (Q,) and out.valid.dtype == bool
+
+
+# Every ablation switch of the paper, grouped so that each code path is traced once.
+SWITCHES = [
+    dict(),
+    dict(cross_frame=False, prediction=False, hist_len=1, emit_extended=False, output_threshold=0.4),
+    dict(cross_object=False, track_refinement=False, extension=False, fut_len=6, max_age=5),
+    dict(query_refinement=False, hist_len=5, class_filter=False),
+]
+SMALLER = {1: True, 2: True, 3: True}   # sets that remove modules -> fewer parameters
+
+
+@pytest.mark.parametrize("i", range(len(SWITCHES)),
+                         ids=[",".join(f"{k}={v}" for k, v in s.items()) or "all_on" for s in SWITCHES])
+def test_every_ablation_switch_builds_and_steps(i):
+    cfg = override(get_config("tiny"), **SWITCHES[i])
+    p = param_shapes(cfg)
+
+    def both(p, r):
+        s0, f0 = tracker.init_state(cfg), models.dummy_frame(cfg)
+        out, _ = models.frame_forward(p, cfg, s0, f0, train=True, rng=r)
+        return out, tracker.step(p, cfg, s0, f0)
+
+    out, (state, outs) = jax.eval_shape(both, p, RNG)
+    check_outputs(cfg, out)
+    assert outs["boxes"].shape == (150, 10) and outs["forecast"].shape == (150, cfg.model.fut_len, 2)
+    assert outs["ids"].dtype == np.int32 and outs["valid"].dtype == bool
+    if SMALLER.get(i):
+        assert count(p) < count(param_shapes(get_config("tiny")))
+
+
+@pytest.mark.parametrize("name", ["paper_s", "paper_f"])
+def test_paper_configs_build_and_run_one_frame_at_shape_level(name):
+    cfg = get_config(name)
+    m = cfg.model
+    assert m.embed_dim == 256 and m.num_queries == 500 and m.num_decoder_layers == 6
+    assert m.backbone.name == "vovnet99"
+    assert m.image_size == {"paper_s": (800, 320), "paper_f": (1600, 640)}[name]
+    n = count(param_shapes(cfg))
+    assert 40e6 < n < 120e6, n      # VoVNetV2-99 (~ 50-60 M) + PETR head + PF-Track modules
+    check_outputs(cfg, forward_shapes(cfg))
+    state, outs = step_shapes(cfg)
+    assert outs["boxes"].shape == (150, 10) and outs["ids"].shape == (150,)
+    assert state.feat.shape == (cfg.tracker.num_slots, 256)
+
+
+def test_backbones_are_stride_16():
+    from pfjax.models.backbone import make_backbone
+    import jax.numpy as jnp
+    for name in ["small_cnn", "resnet50", "vovnet99"]:
+        bcfg = get_config("paper_s").model.backbone.replace(name=name)
+        net = make_backbone(bcfg)
+        x = jax.ShapeDtypeStruct((1, 128, 352, 3), jnp.float32)
+        p = jax.eval_shape(lambda r, x: net.init(r, x), RNG, x)
+        y = jax.eval_shape(lambda p, x: net.apply(p, x), p, x)
+        assert y.shape == (1, 8, 22, 256), (name, y.shape)
+
+
+def test_configs_registry_and_overrides():
+    for name in CONFIGS:
+        cfg = get_config(name)
+        hash(cfg)                                   # static jit argument
+        assert cfg.tracker.max_age < cfg.model.fut_len
+        assert dataclasses.is_dataclass(cfg.train)
+    cfg = get_config("cpu_default:max_age=3,extension=False,embed_dim=64")
+    assert cfg.tracker.max_age == 3 and not cfg.tracker.extension and cfg.model.embed_dim == 64
+    with pytest.raises(KeyError):
+        get_config("nope")
+    with pytest.raises(KeyError):
+        get_config("tiny:no_such_field=1")
