@@ -75,20 +75,27 @@ def lively_params(cfg, fraction=0.3):
 
 
 @functools.lru_cache(maxsize=None)
-def _lively(cfg, fraction):
-    params = jax.tree_util.tree_map(lambda x: x, _base_params(cfg))
+def _lively(cfg, fraction, gain=8.0):
+    """Scale the refined cls head's last layer (scores vary across queries and frames), make
+    'car' the argmax class, and set its bias so ~``fraction`` of fresh queries are confident."""
+    params = _base_params(cfg)
+
+    def with_head(kernel, bias):
+        new = dict(params)
+        new["track_refinement"] = dict(params["track_refinement"])
+        new["track_refinement"]["cls"] = dict(params["track_refinement"]["cls"])
+        new["track_refinement"]["cls"]["out"] = dict(kernel=kernel, bias=bias)
+        return new
+
+    head = params["track_refinement"]["cls"]["out"]
+    kernel = head["kernel"] * gain
+    bias = head["bias"].at[1:].add(-20.0)
+    probe = with_head(kernel, bias)
     frame = jax.tree_util.tree_map(lambda x: x[0], random_frames(cfg, 1, seed=123))
-    out, _ = jitted_forward(cfg)(params, tracker.init_state(cfg), frame)
+    out, _ = jitted_forward(cfg)(probe, tracker.init_state(cfg), frame)
     car = np.asarray(out.refined_logits[: cfg.model.num_queries, 0])
     thr = np.log(cfg.tracker.record_threshold / (1 - cfg.tracker.record_threshold))
-    shift = thr - np.quantile(car, 1 - fraction) + 2.0  # car also beats the other classes
-    head = params["track_refinement"]["cls"]["out"]
-    bias = head["bias"].at[0].add(shift)
-    new = dict(params)
-    new["track_refinement"] = dict(params["track_refinement"])
-    new["track_refinement"]["cls"] = dict(params["track_refinement"]["cls"])
-    new["track_refinement"]["cls"]["out"] = dict(head, bias=bias)
-    return new
+    return with_head(kernel, bias.at[0].add(thr - np.quantile(car, 1 - fraction)))
 
 
 @functools.lru_cache(maxsize=None)

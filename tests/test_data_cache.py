@@ -87,3 +87,12 @@ def test_no_cache_writes_nothing(ds, tmp_path):
     root, _, _ = ds
     scenes = load_scenes(root, VERSION, "mini_val", cfg(tmp_path / "c", cache=False), progress=False)
     assert scenes[0].images.flags.writeable and not (tmp_path / "c").exists()
+
+
+def test_unwritable_cache_falls_back(ds, tmp_path):
+    root, _, _ = ds
+    blocker = tmp_path / "not_a_dir"
+    blocker.write_text("")
+    with pytest.warns(UserWarning, match="image cache not written"):
+        scenes = load_scenes(root, VERSION, "mini_val", cfg(blocker / "cache"), progress=False)
+    assert scenes[0].images.shape == (4, 6, 128, 320, 3)

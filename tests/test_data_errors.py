@@ -6,6 +6,7 @@ import shutil
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from nuscenes_fixture import make_dataset
@@ -202,7 +203,17 @@ def test_nothing_half_written_in_cache(ds, tmp_path, monkeypatch):
     monkeypatch.setattr(images, "decode_resized", interrupted)
     with pytest.raises(KeyboardInterrupt):
         load(ds, cache)
-    assert len(calls) >= 5 and not any(cache.iterdir())
+    assert len(calls) >= 5 and (not cache.exists() or not any(cache.iterdir()))
+    monkeypatch.undo()
+
+    def interrupted_save(f, arr, **kw):  # Ctrl-C while the cache file is being written
+        f.write(b"\x93NUMPY partial")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(np, "save", interrupted_save)
+    with pytest.raises(KeyboardInterrupt):
+        load(ds, cache)
+    assert not any(cache.iterdir())
     monkeypatch.undo()
     load(ds, cache)
     assert [f.suffix for f in cache.iterdir()] == [".npy"]

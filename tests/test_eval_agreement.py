@@ -33,7 +33,10 @@ TRACKING_CASES = {
     "mixed": dict(noise=0.6, drop_box=0.15, drop_track=0.1, swap_ids=True, fp=40, fp_score=(0.0, 1.0),
                   zero_pts=True, wrong_class=0.05, score_noise=0.4),
 }
-HAND_CASES = {"hand_zero_points": dict(zero_pts=True), "hand_mixed": TRACKING_CASES["mixed"]}
+HAND_CASES = {"hand_zero_points": dict(zero_pts=True), "hand_mixed": TRACKING_CASES["mixed"],
+              "hand_nearly_empty": dict(drop_box=0.97), "hand_no_cars": dict(noise=0.3, drop_class="car"),
+              "hand_custom_split": dict(noise=0.4, swap_ids=True, fp=10, int_ids=True)}
+SPLIT = {"hand_custom_split": "mysplit"}
 DETECTION_CASES = {"det_perfect": dict(), "det_noisy": dict(noise=0.5, fp=40, drop=0.2, wrong_attr=0.3)}
 
 
@@ -51,10 +54,13 @@ def evaluated(tmp_path_factory):
              progress=False)
     worlds = {"gen": (gen_root, "v1.0-trainval"), "hand": make_world(tmp / "hand", n_val=2, samples=8, objects=14)}
     cases = []  # (name, world, task, submission)
+    hand_root, version = worlds["hand"]
+    (hand_root / version / "splits.json").write_text(json.dumps({"mysplit": ["scene-0003", "scene-0001"]}))
     for w, table in (("gen", TRACKING_CASES), ("hand", HAND_CASES)):
-        tb, tokens, recs = gt_records(*worlds[w])
         for i, (name, kw) in enumerate(table.items()):
+            tb, tokens, recs = gt_records(*worlds[w], split=SPLIT.get(name, "val"))
             cases.append((name, w, "tracking", tracking_submission(tokens, recs, np.random.default_rng(i), **kw)))
+        tb, tokens, recs = gt_records(*worlds[w])
         for i, (name, kw) in enumerate(DETECTION_CASES.items()):
             sub = detection_submission(tokens, recs, tb, np.random.default_rng(100 + i), **kw)
             cases.append((f"{name}_{w}", w, "detection", sub))
@@ -62,14 +68,15 @@ def evaluated(tmp_path_factory):
     for name, w, task, sub in cases:
         path = tmp / f"{name}.json"
         path.write_text(json.dumps(sub))
-        jobs.append(dict(dataroot=worlds[w][0], version=worlds[w][1], split="val", task=task, results=path,
+        jobs.append(dict(dataroot=worlds[w][0], version=worlds[w][1], split=SPLIT.get(name, "val"), task=task,
+                         results=path,
                          out=tmp / f"devkit_{name}"))
     dk = devkit_evaluate(jobs, tmp, workers=2)
     print({c[0]: round(d["_wall_s"], 2) for c, d in zip(cases, dk)})
     out = {}
     for (name, w, task, _), job, d in zip(cases, jobs, dk):
         fn = evaluate_tracking if task == "tracking" else evaluate_detection
-        out[name] = (fn(job["dataroot"], job["version"], "val", job["results"]), d)
+        out[name] = (fn(job["dataroot"], job["version"], job["split"], job["results"]), d)
     return out
 
 
@@ -124,3 +131,14 @@ def test_cases_differ(evaluated):
     assert amota["perfect"] == 1.0
     assert len({round(v, 9) for v in amota.values()}) >= 9
     assert evaluated["id_swaps"][0]["ids"] > 0 and evaluated["fp_high"][0]["fp"] > 0
+
+
+def test_empty_submission(tmp_path):
+    """The devkit cannot evaluate a submission without boxes (it needs one to see the box type);
+    pfjax gives the worst values: AMOTA 0, AMOTP 2, recall 0."""
+    from pfjax.eval.tracking import evaluate_tracking
+
+    root, version = make_world(tmp_path, n_val=1, samples=4, objects=6)
+    tb, tokens, recs = gt_records(root, version)
+    s = evaluate_tracking(root, version, "val", {"meta": {}, "results": {t: [] for t in tokens}})
+    assert s["amota"] == 0.0 and s["amotp"] == 2.0 and s["recall"] == 0.0 and s["tp"] == 0

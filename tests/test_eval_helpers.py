@@ -150,7 +150,7 @@ def gt_records(dataroot, version, split="val"):
 
 def tracking_submission(tokens, recs, rng, *, noise=0.0, drop_box=0.0, drop_track=0.0, truncate=False,
                         split_ids=False, swap_ids=False, fp=0, fp_score=(0.0, 0.3), zero_pts=False,
-                        wrong_class=0.0, score_noise=0.2):
+                        wrong_class=0.0, score_noise=0.2, drop_class=None, int_ids=False):
     """A tracking submission from GT with the named corruptions."""
     res = {t: [] for t in tokens}
     inst = sorted({r["instance_token"] for r in recs})
@@ -174,7 +174,7 @@ def tracking_submission(tokens, recs, rng, *, noise=0.0, drop_box=0.0, drop_trac
     for r in recs:
         name = TRACKING.get(r["category_name"])
         i = r["instance_token"]
-        if name is None or i in dropped or rng.random() < drop_box:
+        if name is None or name == drop_class or i in dropped or rng.random() < drop_box:
             continue
         if not zero_pts and r["num_lidar_pts"] + r["num_radar_pts"] == 0:
             continue
@@ -206,6 +206,11 @@ def tracking_submission(tokens, recs, rng, *, noise=0.0, drop_box=0.0, drop_trac
                              velocity=[0.0, 0.0], tracking_id=f"fp{k}",
                              tracking_name=["car", "pedestrian", "truck"][k % 3],
                              tracking_score=float(rng.uniform(*fp_score))))
+    if int_ids:  # the devkit takes any tracking_id; integers must work the same
+        ids = {}
+        for bs in res.values():
+            for b in bs:
+                b["tracking_id"] = ids.setdefault(b["tracking_id"], len(ids))
     return {"meta": {"use_camera": True, "use_lidar": False, "use_radar": False, "use_map": False,
                      "use_external": False}, "results": res}
 

@@ -18,8 +18,13 @@ T = 8  # every scan in this file has this length: one compile
 # Positions are compared in pc_range-normalised units (metres / 102.4 for x, y; / 8 for z):
 # a box centre is sigmoid(.) * 102.4 m, so 1 float32 ulp of the sigmoid is ~1e-5 m, and vmap /
 # scan reorder reductions at that level. Everything else is compared absolutely.
-SCALE = {"boxes": np.array([102.4, 102.4, 1, 1, 8.0, 1, 1, 1, 1, 1]), "forecast": 102.4, "box":
-         np.array([102.4, 102.4, 1, 1, 8.0, 1, 1, 1, 1, 1]), "motion": 102.4}
+_BOX = np.array([102.4, 102.4, 1, 1, 8.0, 1, 1, 1, 1, 1])
+SCALE = {"boxes": _BOX, "box": _BOX, "refined_boxes": _BOX, "forecast": 102.4, "motion": 102.4}
+
+
+def assert_close(name, x, y, atol=1e-5):
+    s = SCALE.get(name, 1.0)
+    np.testing.assert_allclose(np.asarray(x) / s, np.asarray(y) / s, atol=atol, rtol=0, err_msg=name)
 
 
 def _max_diff(a, b):
@@ -78,11 +83,12 @@ def test_vmap_equals_loop_over_scenes(params, frames, scan_run):
 
 
 def _state_after(params, frames, n):
+    """The state after n frames, with every third slot then killed (dead slots with real content)."""
     state = tracker.init_state(CFG)
     for t in range(n):
         state, _ = tracker.jit_step(params, CFG, state, jax.tree_util.tree_map(lambda x: x[t], frames),
                                     jax.random.PRNGKey(0))
-    return state
+    return state.replace(live=state.live & (jnp.arange(K) % 3 != 0))
 
 
 def _garbage(state, seed, nan=True):
@@ -121,9 +127,9 @@ def test_garbage_in_dead_slots_changes_no_live_output(params, frames):
     valid = np.asarray(a.valid)
     for name in ["refined_logits", "refined_boxes", "motion", "features", "decoded_features", "queue_feat"]:
         x, y = np.asarray(getattr(a, name)), np.asarray(getattr(b, name))
-        np.testing.assert_allclose(x[valid], y[valid], atol=1e-5, err_msg=name)
+        assert_close(name, x[valid], y[valid])
         assert np.isfinite(y[valid]).all(), name
-    np.testing.assert_allclose(np.asarray(a.cls_logits)[:, valid], np.asarray(b.cls_logits)[:, valid], atol=1e-5)
+    assert_close("cls_logits", np.asarray(a.cls_logits)[:, valid], np.asarray(b.cls_logits)[:, valid])
     # a whole step: same outputs, same live tracks
     sa, oa = tracker.jit_step(params, CFG, state, frame, jax.random.PRNGKey(0))
     sb, ob = tracker.jit_step(params, CFG, dirty, frame, jax.random.PRNGKey(0))
@@ -131,7 +137,7 @@ def test_garbage_in_dead_slots_changes_no_live_output(params, frames):
     lv = np.asarray(sa.live)
     np.testing.assert_array_equal(lv, np.asarray(sb.live))
     for f in ["feat", "ref", "box", "score", "ids", "motion"]:
-        np.testing.assert_allclose(np.asarray(getattr(sa, f))[lv], np.asarray(getattr(sb, f))[lv], atol=1e-5)
+        assert_close(f, np.asarray(getattr(sa, f))[lv], np.asarray(getattr(sb, f))[lv])
 
 
 def test_slot_permutation_equivariance(params, frames):
@@ -149,9 +155,9 @@ def test_slot_permutation_equivariance(params, frames):
     live = np.asarray(state.live)
     for name in ["refined_logits", "refined_boxes", "motion", "features"]:
         x, y = np.asarray(getattr(a, name)), np.asarray(getattr(b, name))
-        np.testing.assert_allclose(x[:M], y[:M], atol=1e-5, err_msg=name)
+        assert_close(name, x[:M], y[:M])
         xs, ys = x[M:], y[M:]
-        np.testing.assert_allclose(xs[perm][live[perm]], ys[live[perm]], atol=1e-5, err_msg=name)
+        assert_close(name, xs[perm][live[perm]], ys[live[perm]])
 
 
 def _rss_mb():

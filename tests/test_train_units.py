@@ -146,42 +146,55 @@ class _Out:
 
 def test_motr_assignment_keeps_drops_and_births():
     m, k = 5, 3
-    tracks = assignment.TrainTracks.empty(k, 4, 3)
-    tracks = tracks.replace(live=jnp.array([True, True, False]), gt_id=jnp.array([7, 9, -1], jnp.int32))
+    live = jnp.array([True, True, False])
+    slot_gt = jnp.array([7, 9, -1], jnp.int32)
     out = _Out(m, k)
-    out.valid = jnp.concatenate([jnp.ones(m, bool), tracks.live])
+    out.valid = jnp.concatenate([jnp.ones(m, bool), live])
     targets = dict(gt_boxes=jnp.asarray(np.random.default_rng(1).normal(size=(4, 10)), jnp.float32),
                    gt_labels=jnp.array([0, 1, 2, -1]), gt_ids=jnp.array([3, 7, 5, -1]),
                    gt_mask=jnp.array([True, True, True, False]))
-    layer_index, refined_index = assignment.assign(out, tracks, targets, num_queries=m)
+    layer_index, refined_index = assignment.assign(out, live, slot_gt, targets, num_queries=m)
     # slot 0 holds instance 7 (GT column 1); slot 1's instance 9 is absent -> background
     assert refined_index[m:].tolist() == [1, -1, -1]
     assert (layer_index[:, m] == 1).all()
-    fresh = np.asarray(layer_index[:, :m])
-    for row in fresh:  # fresh queries match exactly the GT no track holds: columns 0 and 2
+    for row in np.asarray(layer_index[:, :m]):  # fresh queries take exactly the GT no track holds
         assert sorted(row[row >= 0].tolist()) == [0, 2]
-    new, motion = assignment.next_tracks(out, tracks, refined_index, targets["gt_ids"], num_queries=m)
-    assert new.live.tolist() == [True, True, True]
-    assert new.gt_id[0] == 7 and sorted(new.gt_id[1:].tolist()) == [3, 5]
-    born = [int(np.flatnonzero(np.asarray(refined_index[:m]) == c)[0]) for c in (0, 2)]
-    slot_of = {int(g): s for s, g in enumerate(new.gt_id.tolist())}
-    np.testing.assert_allclose(new.feat[slot_of[3]], out.features[born[0]])
-    np.testing.assert_allclose(new.feat[0], out.features[m + 0])
-    assert not bool(new.overflow)
-    # overflow is carried as data when more births than free slots
-    full = tracks.replace(live=jnp.ones(k, bool), gt_id=jnp.array([7, 3, 5], jnp.int32))
-    targets2 = dict(targets, gt_ids=jnp.array([3, 7, 11, -1]))
-    _, ri = assignment.assign(out, full, targets2, num_queries=m)
-    new2, _ = assignment.next_tracks(out, full, ri, targets2["gt_ids"], num_queries=m)
-    assert new2.live.sum() == 3
+    scores = jnp.arange(m + k, dtype=jnp.float32)
+    source, new_track, overflow = assignment.track_sources(refined_index, scores, num_queries=m)
+    born = np.flatnonzero(np.asarray(refined_index[:m]) >= 0)
+    assert int(source[0]) == m + 0                          # kept: its own query
+    assert sorted(np.asarray(source[1:]).tolist()) == sorted(born.tolist())   # births into free slots
+    assert new_track.tolist() == [False, True, True] and not bool(overflow)
+    slot_gt2 = assignment.slot_instances(source, refined_index, targets["gt_ids"])
+    assert int(slot_gt2[0]) == 7 and sorted(np.asarray(slot_gt2[1:]).tolist()) == [3, 5]
+    # more births than free slots: overflow carried as data
+    _, ri = assignment.assign(out, jnp.ones(k, bool), jnp.array([7, 3, 8], jnp.int32),
+                              dict(targets, gt_ids=jnp.array([3, 7, 11, 12]), gt_labels=jnp.array([0, 1, 2, 3]),
+                                   gt_mask=jnp.ones(4, bool)), num_queries=m)
+    src, _, ov = assignment.track_sources(ri, scores, num_queries=m)
+    assert bool(ov) and (np.asarray(src) >= 0).sum() == 3
 
 
-def test_propagate_applies_motion_then_ego():
-    from pfjax.classes import PC_RANGE
-    tracks = assignment.TrainTracks.empty(2, 4, 3).replace(live=jnp.array([True, False]),
-                                                          ref=jnp.full((2, 3), 0.5))
-    motion = jnp.zeros((2, 2, 2)).at[0, 0].set(jnp.array([1.024, 0.0]))
-    ego = jnp.eye(4).at[1, 3].set(2.048)
-    out = assignment.propagate(tracks, motion, ego, PC_RANGE)
-    np.testing.assert_allclose(out.ref[0], [0.51, 0.52, 0.5], atol=1e-6)
-    np.testing.assert_allclose(out.ref[1], [0.5, 0.5, 0.5])
+def test_next_state_writes_matched_queries_with_tracker_pieces():
+    from pfjax.configs import get_config
+    from pfjax.tracker import init_state
+    cfg = get_config("tiny_f3")
+    m, k, c = cfg.model.num_queries, cfg.tracker.num_slots, cfg.model.embed_dim
+    r = np.random.default_rng(0)
+
+    class O:
+        pass
+    out = O()
+    q = m + k
+    for name, shape in dict(features=(q, c), refined_ref=(q, 3), refined_boxes=(q, 10), refined_logits=(q, 10),
+                            motion=(q, cfg.model.fut_len, 2), queue_feat=(q, cfg.model.hist_len, c)).items():
+        setattr(out, name, jnp.asarray(r.normal(size=shape), jnp.float32))
+    out.queue_mask = jnp.ones((q, cfg.model.hist_len), bool)
+    out.scores = jax.nn.sigmoid(out.refined_logits.max(-1))
+    out.labels = out.refined_logits.argmax(-1)
+    refined_index = jnp.full((q,), -1, jnp.int32).at[2].set(0).at[5].set(1)
+    state, slot_gt = assignment.next_state(cfg, init_state(cfg), out, refined_index, jnp.array([40, 41] + [-1] * 14))
+    assert int(state.live.sum()) == 2 and sorted(np.asarray(slot_gt[state.live]).tolist()) == [40, 41]
+    i = int(np.flatnonzero(np.asarray(slot_gt) == 40)[0])
+    np.testing.assert_allclose(state.feat[i], out.features[2])
+    assert int(state.frame_index) == 1

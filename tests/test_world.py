@@ -1,5 +1,5 @@
 """The synthetic world: determinism, tracking difficulty actually present, table consistency,
-and the official nuScenes devkit loading it and scoring its GT at AMOTA 1.0."""
+and the official nuScenes devkit loading it and scoring its GT at AMOTA 1.0 (and NDS 1.0)."""
 import hashlib
 import json
 from pathlib import Path
@@ -169,6 +169,8 @@ DEVKIT_SCRIPT = r'''
 import json, os, sys
 from nuscenes import NuScenes
 from nuscenes.eval.common.config import config_factory
+from nuscenes.eval.detection.evaluate import DetectionEval
+from nuscenes.eval.detection.utils import category_to_detection_name
 from nuscenes.eval.tracking.evaluate import TrackingEval
 from nuscenes.eval.tracking.utils import category_to_tracking_name
 from nuscenes.utils.data_classes import LidarPointCloud
@@ -203,13 +205,35 @@ with open(path, "w") as f:
                    results=results), f)
 ev = TrackingEval(config_factory("tracking_nips_2019"), path, "val", outdir, version, dataroot, verbose=False)
 m = ev.evaluate()[0].serialize()
+# detection: all 10 classes, attributes and velocities from the GT
+attr = {a["token"]: a["name"] for a in nusc.attribute}
+det = {}
+for tok, boxes in results.items():
+    det[tok] = []
+    for a in nusc.get("sample", tok)["anns"]:
+        ann = nusc.get("sample_annotation", a)
+        name = category_to_detection_name(ann["category_name"])
+        if name is None or ann["num_lidar_pts"] + ann["num_radar_pts"] == 0:
+            continue
+        v = nusc.box_velocity(a)[:2]
+        det[tok].append(dict(sample_token=tok, translation=ann["translation"], size=ann["size"],
+                             rotation=ann["rotation"], velocity=[0.0, 0.0] if any(x != x for x in v) else list(v),
+                             detection_name=name, detection_score=1.0,
+                             attribute_name=attr[ann["attribute_tokens"][0]] if ann["attribute_tokens"] else ""))
+dpath = os.path.join(outdir, "gt_detection.json")
+with open(dpath, "w") as f:
+    json.dump(dict(meta=dict(use_camera=True, use_lidar=False, use_radar=False, use_map=False, use_external=False),
+                   results=det), f)
+dm = DetectionEval(nusc, config_factory("detection_cvpr_2019"), dpath, "val", outdir, verbose=False).evaluate()[0]
+dm = dm.serialize()
 print(json.dumps(dict(amota=m["amota"], per_class=m["label_metrics"]["amota"], samples=len(results),
                       boxes=sum(map(len, results.values())), lidar_points=pc.points.shape[1],
-                      map_shape=list(mask.shape))))
+                      map_shape=list(mask.shape), mAP=dm["mean_ap"], NDS=dm["nd_score"], ap=dm["mean_dist_aps"])))
 '''
 
 
 def test_devkit_loads_world_and_scores_gt_at_amota_1(tiny_world, tmp_path):
+    """TrackingEval (tracking_nips_2019) AMOTA 1.0 and DetectionEval (detection_cvpr_2019) NDS 1.0."""
     from pfjax.eval.devkit import run_devkit
 
     root, version = tiny_world
@@ -220,6 +244,7 @@ def test_devkit_loads_world_and_scores_gt_at_amota_1(tiny_world, tmp_path):
     scored = {k: v for k, v in res["per_class"].items() if v == v}  # NaN = class absent from val GT
     assert len(scored) >= 4 and all(v == pytest.approx(1.0) for v in scored.values()), res
     assert res["lidar_points"] == 64 and min(res["map_shape"]) > 100
+    assert res["mAP"] == pytest.approx(1.0) and res["NDS"] == pytest.approx(1.0), res  # all 10 classes present
 
 
 def test_difficulty_knob_scales_density_occluders_and_range():

@@ -8,7 +8,6 @@ removed when a new one is written.
 """
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import json
 import os
@@ -58,18 +57,15 @@ class ImageCache:
         except (OSError, ValueError):
             return None  # unreadable entry: rebuild it
 
-    @contextlib.contextmanager
-    def writing(self, path: Path, shape: tuple, dtype=np.uint8):
-        """Yields a writable .npy memory map of ``shape`` on a temporary file; on a clean exit it
-        is flushed and ``os.replace``d to ``path`` (atomic), on any error or interrupt it is
-        deleted. Older entries of the same scene and config are removed afterwards."""
+    def save(self, path: Path, array: np.ndarray) -> None:
+        """Atomic write: np.save to a temporary file in the same folder, then ``os.replace``;
+        on any error or interrupt the temporary is deleted. (Not a memory map: a full disk
+        must raise OSError, not SIGBUS.) Older entries of the same scene and config go."""
         self.dir.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
         try:
-            arr = np.lib.format.open_memmap(tmp, mode="w+", dtype=dtype, shape=shape)
-            yield arr
-            arr.flush()
-            del arr
+            with open(tmp, "wb") as f:
+                np.save(f, np.ascontiguousarray(array), allow_pickle=False)
             os.replace(tmp, path)
         finally:
             if tmp.exists():

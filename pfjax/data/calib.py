@@ -12,12 +12,23 @@ from __future__ import annotations
 
 import numpy as np
 
-from pfjax.geometry import invert_transform, make_transform
+from pfjax.geometry import invert_transform
 
 
 def pose_matrix(translation, rotation) -> np.ndarray:
-    """(3,), quaternion (w, x, y, z) -> 4x4 float64 sensor -> parent transform."""
-    return make_transform(np.asarray(translation, np.float64), np.asarray(rotation, np.float64))
+    """(3,), quaternion (w, x, y, z) -> 4x4 float64 sensor -> parent transform.
+
+    Same as ``pfjax.geometry.make_transform`` (normalises q), written out in scalars because
+    the loader builds a few per camera and keyframe and NumPy's per-call overhead dominates."""
+    w, x, y, z = (float(v) for v in rotation)
+    n = (w * w + x * x + y * y + z * z) ** 0.5
+    w, x, y, z = w / n, x / n, y / n, z / n
+    tx, ty, tz = (float(v) for v in translation)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w), tx],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w), ty],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y), tz],
+        [0.0, 0.0, 0.0, 1.0]])
 
 
 def resize_crop(width: int, height: int, final_size, resize_scale=None):

@@ -173,9 +173,13 @@ def _images(tables, scene, jobs, cfg, cache) -> np.ndarray:
     arr = cache.load(path, cfg.mmap)
     if arr is not None and arr.shape == shape:
         return arr
-    with cache.writing(path, shape) as out:
-        decode_all(jobs, cfg.final_size, cfg.resize_scale, cfg.num_workers, out=out)
-    return cache.load(path, cfg.mmap)
+    arr = decode_all(jobs, cfg.final_size, cfg.resize_scale, cfg.num_workers)
+    try:
+        cache.save(path, arr)
+    except OSError as e:  # unwritable or full cache folder: go on without it
+        warnings.warn(f"image cache not written ({e}); loading without it", stacklevel=3)
+        return arr
+    return cache.load(path, True) if cfg.mmap else arr
 
 
 def _ground_truth(tables: Tables, samples: list, l2g: np.ndarray, G: int, F: int, max_dt: float) -> dict:

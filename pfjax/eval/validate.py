@@ -81,7 +81,7 @@ def parse_results(data: dict, sample_tokens: list, task: str, path=None) -> dict
                            file=path, token=extra[0])
     names = TRACKING_NAMES if task == "tracking" else DETECTION_CLASSES
     fields = COMMON_FIELDS + TASK_FIELDS[task]
-    out = {}
+    out, id_type = {}, None
     for tok, boxes in results.items():
         if not isinstance(boxes, list):
             raise DatasetError("results of a sample must be a list of boxes", file=path, token=tok)
@@ -119,6 +119,10 @@ def parse_results(data: dict, sample_tokens: list, task: str, path=None) -> dict
                 tid = box["tracking_id"]
                 if isinstance(tid, bool) or not isinstance(tid, (str, int)):
                     raise DatasetError("tracking_id must be a string", file=path, token=tok, field="tracking_id", value=tid)
+                id_type = id_type or type(tid)
+                if type(tid) is not id_type:
+                    raise DatasetError("tracking_id types are mixed (use strings throughout)", file=path, token=tok,
+                                       field="tracking_id", value=tid)
                 if tid in seen_ids:
                     raise DatasetError("tracking_id used twice in one sample", file=path, token=tok,
                                        field="tracking_id", value=tid)

@@ -2,8 +2,8 @@
 
 Per frame, with Q = [M fresh detection queries ; K track slots]:
 
-* a live track slot keeps its GT instance (``gt_id``) while that instance is in the frame;
-  if it is absent the slot is background for this frame and is then dropped (never
+* a live track slot keeps its GT instance (``slot_gt``) while that instance is in the
+  frame; if it is absent the slot is background for this frame and is then dropped (never
   re-matched);
 * fresh queries are Hungarian-matched (focal + L1 cost) against the GT that no track holds,
   separately for every decoder layer;
@@ -11,101 +11,74 @@ Per frame, with Q = [M fresh detection queries ; K track slots]:
   outputs are supervised with that same assignment; only matched queries propagate
   (training has no false-positive or extended tracks).
 
-``TrainTracks`` is the training-mode track state: the fields ``frame_forward`` reads
-(``feat, ref, queue_feat, queue_mask, live``) plus the GT instance each slot holds.
+The track state is the tracker's own ``TrackerState``, written with
+``pfjax.tracker.write_tracks`` and moved with ``pfjax.tracker.propagate`` (so training and
+inference propagate identically); training adds ``slot_gt [K]``, the GT instance id each
+slot holds (``NO_GT = -1``).
 """
 from __future__ import annotations
 
-from typing import ClassVar
-
 import jax
 import jax.numpy as jnp
-from flax import struct
 
 from pfjax.train import matching
 
-
-@struct.dataclass
-class TrainTracks:
-    feat: jax.Array          # [K, C] track query feature (carries gradient to the next frame)
-    ref: jax.Array           # [K, 3] reference point, normalised to pc_range (carries gradient)
-    queue_feat: jax.Array    # [K, H, C] query queue (detached)
-    queue_mask: jax.Array    # [K, H] bool
-    live: jax.Array          # [K] bool
-    gt_id: jax.Array         # [K] int32 GT instance held, NO_ID if none
-    overflow: jax.Array      # [] bool, a matched query found no free slot (checked on host)
-
-    NO_ID: ClassVar[int] = -1
-
-    @classmethod
-    def empty(cls, num_slots: int, embed_dim: int, hist_len: int) -> "TrainTracks":
-        k, c, h = num_slots, embed_dim, hist_len
-        return cls(feat=jnp.zeros((k, c)), ref=jnp.full((k, 3), 0.5), queue_feat=jnp.zeros((k, h, c)),
-                   queue_mask=jnp.zeros((k, h), bool), live=jnp.zeros((k,), bool),
-                   gt_id=jnp.full((k,), cls.NO_ID, jnp.int32), overflow=jnp.zeros((), bool))
+NO_GT = -1
 
 
-def track_targets(tracks: TrainTracks, gt_ids, gt_mask):
-    """-> (slot_gt_index [K] (-1: instance absent / dead slot), held [G] bool)."""
-    eq = (tracks.gt_id[:, None] == gt_ids[None, :]) & gt_mask[None, :] & tracks.live[:, None]
-    eq = eq & (tracks.gt_id[:, None] >= 0)
-    slot_idx = jnp.where(eq.any(1), jnp.argmax(eq, 1), -1).astype(jnp.int32)
-    return slot_idx, eq.any(0)
+def track_targets(live, slot_gt, gt_ids, gt_mask):
+    """live [K], slot_gt [K], gt_ids [G], gt_mask [G] -> (slot_index [K] GT column held by
+    each slot or -1 (absent instance / dead slot), held [G] bool)."""
+    eq = (slot_gt[:, None] == gt_ids[None, :]) & gt_mask[None, :] & live[:, None] & (slot_gt[:, None] >= 0)
+    slot_index = jnp.where(eq.any(1), jnp.argmax(eq, 1), -1).astype(jnp.int32)
+    return slot_index, eq.any(0)
 
 
-def assign(outputs, tracks: TrainTracks, targets, *, num_queries: int, strategy: str = "hungarian",
+def assign(outputs, live, slot_gt, targets, *, num_queries: int, strategy: str = "hungarian",
            cls_weight: float = matching.CLS_COST_WEIGHT, l1_weight: float = matching.L1_COST_WEIGHT):
-    """One frame -> (layer_index [L, Q], refined_index [Q]) GT indices per query (-1: background).
+    """One frame -> (layer_index [L, Q], refined_index [Q]): GT column per query, -1 background.
 
     outputs: FrameOutputs (cls_logits [L, Q, C], boxes [L, Q, 10], valid [Q]); targets: one
     frame's gt_boxes [G, 10], gt_labels [G], gt_ids [G], gt_mask [G].
     """
     m = num_queries
-    slot_idx, held = track_targets(tracks, targets["gt_ids"], targets["gt_mask"])
+    slot_index, held = track_targets(live, slot_gt, targets["gt_ids"], targets["gt_mask"])
     free = targets["gt_mask"] & ~held
     fresh = matching.match_layers(
         logits=outputs.cls_logits[:, :m], boxes=outputs.boxes[:, :m], gt_boxes=targets["gt_boxes"],
         gt_labels=targets["gt_labels"], gt_mask=free, query_mask=outputs.valid[:m], strategy=strategy,
-        cls_weight=cls_weight, l1_weight=l1_weight)                         # [L, M]
+        cls_weight=cls_weight, l1_weight=l1_weight)                          # [L, M]
     num_layers = fresh.shape[0]
-    layer_index = jnp.concatenate([fresh, jnp.broadcast_to(slot_idx, (num_layers,) + slot_idx.shape)], 1)
+    layer_index = jnp.concatenate([fresh, jnp.broadcast_to(slot_index, (num_layers,) + slot_index.shape)], 1)
     return jax.lax.stop_gradient(layer_index), jax.lax.stop_gradient(layer_index[-1])
 
 
-def next_tracks(outputs, tracks: TrainTracks, refined_index, gt_ids, *, num_queries: int):
-    """Tracks after this frame (before propagation): kept slots whose instance is present,
-    plus the fresh queries the last layer matched, written into free slots in query order.
-    -> (TrainTracks, motion [K, F, 2] of each slot's query)."""
-    m, k = num_queries, tracks.live.shape[0]
-    keep = refined_index[m:] >= 0                                            # [K]
-    new = refined_index[:m] >= 0                                             # [M]
-    free_order = jnp.argsort(keep, stable=True)                              # free slots first
-    rank = jnp.cumsum(new) - 1
-    num_free = k - keep.sum()
-    ok = new & (rank < num_free)
-    slot = jnp.where(ok, free_order[jnp.clip(rank, 0, k - 1)], k)            # k: dropped
-    src = jnp.where(keep, m + jnp.arange(k), -1)
-    src = src.at[slot].set(jnp.arange(m), mode="drop")                       # [K] query feeding each slot
-    live = src >= 0
-    s = jnp.clip(src, 0, m + k - 1)
-    gt_index = refined_index[s]
-    pick = lambda x, fill: jnp.where(live.reshape((-1,) + (1,) * (x.ndim - 1)), x[s], fill)
-    tracks = TrainTracks(
-        feat=pick(outputs.features, 0.0), ref=pick(outputs.refined_ref, 0.5),
-        queue_feat=pick(outputs.queue_feat, 0.0), queue_mask=pick(outputs.queue_mask, False),
-        live=live, gt_id=jnp.where(live, gt_ids[jnp.clip(gt_index, 0)], TrainTracks.NO_ID).astype(jnp.int32),
-        overflow=tracks.overflow | (new & ~ok).any())
-    return tracks, pick(outputs.motion, 0.0)
+def track_sources(refined_index, scores, *, num_queries: int):
+    """Which query each slot takes after this frame: kept slots (instance present) their own
+    query ``M + k``; fresh queries matched by the last layer are born into free slots (highest
+    score first, ``pfjax.tracker.allocate_births``); others -1.
+    -> (source [K] int32, new_track [K] bool, overflow [] bool)."""
+    from pfjax.tracker import allocate_births
+
+    m = num_queries
+    k = refined_index.shape[0] - m
+    keep = refined_index[m:] >= 0
+    births, overflow = allocate_births(refined_index[:m] >= 0, jax.lax.stop_gradient(scores[:m]), ~keep)
+    source = jnp.where(keep, m + jnp.arange(k, dtype=jnp.int32), births)
+    return source, births >= 0, overflow
 
 
-def propagate(tracks: TrainTracks, motion, prev2cur, pc_range) -> TrainTracks:
-    """Move reference points to the next frame (PFTRACK.md §4): ``ref.xy += motion[0] / 102.4``
-    in [0, 1] space (motion detached), then the ego motion ``prev2cur`` [4, 4]."""
-    lo = jnp.asarray(pc_range[:3], jnp.float32)
-    hi = jnp.asarray(pc_range[3:], jnp.float32)
-    step = jax.lax.stop_gradient(motion[:, 0]) / (hi[:2] - lo[:2])          # [K, 2]
-    ref = tracks.ref.at[:, :2].add(step)
-    p = ref * (hi - lo) + lo
-    p = p @ prev2cur[:3, :3].T + prev2cur[:3, 3]
-    ref = jnp.clip((p - lo) / (hi - lo), 0.0, 1.0)
-    return tracks.replace(ref=jnp.where(tracks.live[:, None], ref, 0.5))
+def slot_instances(source, refined_index, gt_ids):
+    """GT instance id each slot holds after this frame: source [K], refined_index [Q] -> [K]."""
+    col = refined_index[jnp.clip(source, 0)]
+    return jnp.where(source >= 0, gt_ids[jnp.clip(col, 0)], NO_GT).astype(jnp.int32)
+
+
+def next_state(cfg, state, outputs, refined_index, gt_ids):
+    """-> (TrackerState with the matched queries written, slot_gt [K]); ``overflow`` sticky."""
+    from pfjax.tracker import write_tracks
+
+    source, new_track, overflow = track_sources(refined_index, outputs.scores, num_queries=cfg.model.num_queries)
+    state = write_tracks(state, outputs, source, new_track=new_track)
+    state = state.replace(overflow=state.overflow | overflow, frame_index=state.frame_index + 1)
+    return state, slot_instances(source, refined_index, gt_ids)

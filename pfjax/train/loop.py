@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import resource
 import signal
 import sys
 import time
@@ -126,7 +127,9 @@ def train(cfg, *, workdir, dataroot=None, version=None, steps=None, init=None, s
                     code = 1
                     break
                 if step % t.log_every == 0 or step == total:
-                    mf.write(json.dumps(dict(step=step, **m, s_per_step=dt, clips_per_s=t.batch_size / dt)) + "\n")
+                    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB on Linux
+                    mf.write(json.dumps(dict(step=step, **m, s_per_step=dt, clips_per_s=t.batch_size / dt,
+                                             peak_rss_mb=rss)) + "\n")
                     mf.flush()
                 if bar is not None:
                     bar.update(1)

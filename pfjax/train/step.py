@@ -32,8 +32,9 @@ class TrainState:
 
 
 def _model():
-    from pfjax.models import pftrack
-    return pftrack
+    """The model package (``init``, ``frame_forward``); tests may pass another ``model``."""
+    import pfjax.models
+    return pfjax.models
 
 
 def init_train_state(cfg, rng, tx, *, params=None, model=None) -> TrainState:
@@ -45,11 +46,11 @@ def init_train_state(cfg, rng, tx, *, params=None, model=None) -> TrainState:
                       rng=jax.random.key_data(base))
 
 
-def frame_loss(outputs, tracks, targets, cfg):
-    """One frame -> (dict of loss terms, refined_index [Q])."""
+def frame_loss(outputs, live, slot_gt, targets, cfg):
+    """One frame -> (dict of loss terms, refined_index [Q], num_pos)."""
     t = cfg.train
     m = cfg.model.num_queries
-    layer_index, refined_index = assignment.assign(outputs, tracks, targets, num_queries=m,
+    layer_index, refined_index = assignment.assign(outputs, live, slot_gt, targets, num_queries=m,
                                                    strategy=t.matcher, cls_weight=t.cls_weight,
                                                    l1_weight=t.l1_weight)
     kw = dict(gt_boxes=targets["gt_boxes"], gt_labels=targets["gt_labels"], query_mask=outputs.valid,
@@ -68,37 +69,42 @@ def frame_loss(outputs, tracks, targets, cfg):
 
 
 def clip_loss(params, cfg, clip, rng, *, model=None):
-    """One clip ({"frames": [L, ...], "targets": [L, ...]}) -> (loss, aux)."""
+    """One clip ({"frames": [L, ...], "targets": [L, ...]}) -> (loss, aux).
+
+    The carry is the tracker's ``TrackerState`` (training mode: only matched queries are
+    written, no extension) plus ``slot_gt``; each frame: propagate -> frame_forward ->
+    assignment + losses -> write the matched queries."""
+    from pfjax.tracker import init_state, propagate
+
     model = model or _model()
     mc = cfg.model
-    tracks0 = assignment.TrainTracks.empty(cfg.tracker.num_slots, mc.embed_dim, mc.hist_len)
 
     def body(carry, xs):
-        tracks, motion = carry
+        state, slot_gt = carry
         t, frame, targets = xs
-        tracks = assignment.propagate(tracks, motion, frame["prev2cur"], mc.pc_range)
-        outputs, _ = model.frame_forward(params, cfg, tracks, frame, train=True,
+        state = propagate(cfg, state, frame)
+        outputs, _ = model.frame_forward(params, cfg, state, frame, train=True,
                                          rng=jax.random.fold_in(rng, t))
-        terms, refined_index, num_pos = frame_loss(outputs, tracks, targets, cfg)
-        new_tracks, new_motion = assignment.next_tracks(outputs, tracks, refined_index, targets["gt_ids"],
-                                                        num_queries=mc.num_queries)
-        # Matched boxes (refined): centre error of every positive, for the learning test / metrics.
+        terms, refined_index, num_pos = frame_loss(outputs, state.live, slot_gt, targets, cfg)
+        num_tracks = state.live.sum()
+        state, slot_gt = assignment.next_state(cfg, state, outputs, refined_index, targets["gt_ids"])
+        # Centre error of every matched refined box (metrics; the learning test's criterion).
         pos = refined_index >= 0
         gt_c = targets["gt_boxes"][jnp.clip(refined_index, 0)][:, :2]
         err = jnp.where(pos, jnp.linalg.norm(outputs.refined_boxes[:, :2] - gt_c, axis=-1), 0.0)
-        stats = dict(num_pos=num_pos, num_tracks=tracks.live.sum(),
-                     centre_err_sum=err.sum(), centre_err_max=err.max(initial=0.0))
-        return (new_tracks, new_motion), (terms, stats)
+        stats = dict(num_pos=num_pos, num_tracks=num_tracks, centre_err_sum=err.sum(),
+                     centre_err_max=err.max(initial=0.0))
+        return (state, slot_gt), (terms, stats)
 
     num_frames = clip["frames"]["images"].shape[0]
-    motion0 = jnp.zeros((cfg.tracker.num_slots, mc.fut_len, 2))
-    (tracks, _), (terms, stats) = jax.lax.scan(
-        body, (tracks0, motion0), (jnp.arange(num_frames), clip["frames"], clip["targets"]))
+    carry0 = (init_state(cfg), jnp.full((cfg.tracker.num_slots,), assignment.NO_GT, jnp.int32))
+    (state, _), (terms, stats) = jax.lax.scan(
+        body, carry0, (jnp.arange(num_frames), clip["frames"], clip["targets"]))
     terms = {k: v.sum() for k, v in terms.items()}
     loss = sum(terms[k] for k in LOSS_TERMS)
     aux = dict(terms, num_pos=stats["num_pos"].sum(), num_tracks=stats["num_tracks"].sum(),
                centre_err_sum=stats["centre_err_sum"].sum(), centre_err_max=stats["centre_err_max"].max(),
-               overflow=tracks.overflow)
+               overflow=state.overflow)
     return loss, aux
 
 

@@ -47,7 +47,7 @@ _PED = [(f, 0, 1, .55, 1, None) for f in range(4)] + [(0, .15, .85, 0, .13, SKIN
                                                      (2, 0, 1, 0, .13, SKIN), (3, 0, 1, 0, .13, SKIN), (4, 0, 1, 0, 1, HAIR)]
 _BARRIER = [(f, u, u + .25, .1, .5, WHITE) for f in (0, 1) for u in (0.0, 0.5)]
 _CONE = [(f, 0, 1, .35, .5, WHITE) for f in range(4)]
-DETAILS = {"vehicle.car": _CAR, "vehicle.truck": _TRUCK, "vehicle.bus.rigid": _BUS, "vehicle.trailer": _TRAILER,
+DETAILS = {"vehicle.car": _CAR, "vehicle.truck": _TRUCK, "vehicle.construction": _TRUCK, "vehicle.bus.rigid": _BUS, "vehicle.trailer": _TRAILER,
            "vehicle.motorcycle": _CYCLE, "vehicle.bicycle": _CYCLE, "human.pedestrian.adult": _PED,
            "movable_object.barrier": _BARRIER, "movable_object.trafficcone": _CONE}
 

@@ -5,7 +5,8 @@ arguments (its own ``np.random.default_rng`` stream), so a scene can be rebuilt 
 e.g. to render its instance-id maps again (``pfjax.world.render_ids``).
 
 Vehicles (ego included) follow their lanes with the Intelligent Driver Model: they keep
-gaps, accelerate and brake, and queue at red traffic lights; pedestrians walk and stop on
+gaps, accelerate and brake, and queue at red traffic lights; some change lanes where the
+target lane stays clear; they turn with the road's curves; pedestrians walk and stop on
 the sidewalks and cross at the lights; trucks may tow trailers; parked vehicles, barriers,
 cones and parked bicycles stand at the kerb. Walls between the parking strip and the
 sidewalk, and buildings along the road, occlude what is behind them.
@@ -26,7 +27,7 @@ SIZES = {
     "vehicle.bus.rigid": (2.94, 11.19, 3.47), "vehicle.trailer": (2.90, 12.28, 3.87),
     "vehicle.motorcycle": (0.77, 2.11, 1.47), "vehicle.bicycle": (0.61, 1.70, 1.30),
     "human.pedestrian.adult": (0.67, 0.73, 1.77), "movable_object.barrier": (2.53, 0.50, 0.98),
-    "movable_object.trafficcone": (0.41, 0.41, 1.07),
+    "movable_object.trafficcone": (0.41, 0.41, 1.07), "vehicle.construction": (2.85, 6.37, 3.19),
 }
 # difficulty -> (object density, occluder density, annotation range (m), haze distance (m))
 DIFFICULTY = {"easy": (0.6, 0.5, 50.0, np.inf), "default": (1.0, 1.0, 60.0, 350.0), "hard": (1.5, 1.6, 70.0, 130.0)}
@@ -42,6 +43,7 @@ PALETTE = {  # BGR base colours
                                (40, 170, 220), (130, 60, 130)],
     "movable_object.barrier": [(40, 110, 240), (230, 230, 230)],
     "movable_object.trafficcone": [(30, 110, 250)],
+    "vehicle.construction": [(20, 170, 240), (30, 120, 230), (40, 200, 220)],
 }
 
 
@@ -93,7 +95,7 @@ class _Agents:
 def _idm_traffic(rng, agents, T, s_ego0, s_hi, density, lights):
     """Lane traffic with the Intelligent Driver Model; returns the ego's centre s [T]."""
     dt, sub = 0.1, 5
-    ego_s = None
+    ego_s, lanes_out = None, []
     for lane, (d_lane, direction) in enumerate(R.LANES):
         lo, hi = ((s_ego0 - 120, s_ego0 + 260) if direction > 0 else (s_ego0 - 60, s_hi))
         members, cursor = [], lo
@@ -152,18 +154,46 @@ def _idm_traffic(rng, agents, T, s_ego0, s_hi, density, lights):
             if m["ego"]:
                 ego_s = s_centre
                 continue
-            front = s_centre + direction * m["length"] / 2
-            for c, wl in zip(m["cats"], m["wlh"]):
-                s = front - direction * wl[1] / 2
-                front = front - direction * (wl[1] + 1.0)
-                moving = out_v[:, j] > 0.2
-                if c in ("vehicle.bicycle", "vehicle.motorcycle"):
-                    attr = np.full(T, "cycle.with_rider", dtype=object)
-                else:
-                    attr = np.where(moving, "vehicle.moving", "vehicle.stopped").astype(object)
-                d = d_lane + (np.sign(d_lane) * 1.0 if c == "vehicle.bicycle" else 0.0)
-                agents.add(c, s, d, 0.0 if direction > 0 else np.pi, attr, wlh=wl)
+            lanes_out.append(dict(lane=lane, d=np.full(T, d_lane), s=s_centre, v=out_v[:, j], m=m))
+    _lane_changes(rng, lanes_out, ego_s, T)
+    for r in lanes_out:
+        m, direction = r["m"], R.LANES[r["lane"]][1]
+        front = r["s"] + direction * m["length"] / 2
+        rel_yaw = (0.0 if direction > 0 else np.pi) + direction * np.arctan2(
+            np.gradient(r["d"], FRAME_DT), np.maximum(r["v"], 1.0))
+        for c, wl in zip(m["cats"], m["wlh"]):
+            s = front - direction * wl[1] / 2
+            front = front - direction * (wl[1] + 1.0)
+            if c in ("vehicle.bicycle", "vehicle.motorcycle"):
+                attr = np.full(T, "cycle.with_rider", dtype=object)
+            else:
+                attr = np.where(r["v"] > 0.2, "vehicle.moving", "vehicle.stopped").astype(object)
+            d = r["d"] + (np.sign(r["d"]) * 1.0 if c == "vehicle.bicycle" else 0.0)
+            agents.add(c, s, d, rel_yaw, attr, wlh=wl)
     return ego_s
+
+
+def _lane_changes(rng, lanes_out, ego_s, T, p=0.2):
+    """Move some vehicles to the neighbouring same-direction lane (3-4 s manoeuvre), only
+    where they stay clear of that lane's traffic (and the ego) for the rest of the scene."""
+    partner = {0: 1, 1: 0, 2: 3, 3: 2}
+    for r in lanes_out:
+        m = r["m"]
+        if len(m["cats"]) != 1 or m["cats"][0] == "vehicle.bicycle" or rng.random() > p or T < 12:
+            continue
+        k0, n = int(rng.integers(1, T - 8)), int(rng.integers(6, 9))
+        target = partner[r["lane"]]
+        others = [(o["s"], o["m"]["length"]) for o in lanes_out if o["lane"] == target and o is not r
+                  and np.allclose(o["d"], R.LANES[target][0])]
+        if target == 0:
+            others.append((ego_s, 4.6))
+        if np.any(r["v"][k0:] < 0.5) or any(
+                np.any(np.abs(s_o[k0:] - r["s"][k0:]) < (l_o + m["length"]) / 2 + 3.0) for s_o, l_o in others):
+            continue
+        ramp = np.clip((np.arange(T) - k0) / n, 0, 1)
+        ramp = ramp * ramp * (3 - 2 * ramp)  # smoothstep
+        r["d"] = r["d"] + (R.LANES[target][0] - R.LANES[r["lane"]][0]) * ramp
+        r["lane"] = target
 
 
 def _walker(rng, T, s0, d0, direction, always_stand=False):
@@ -218,21 +248,26 @@ def build_scene(seed: int, split: str, index: int, name: str, samples: int = 40,
             ry = np.where((prog > 0) & (prog < 21), -side * np.pi / 2, rng.uniform(-np.pi, np.pi))
             attr = np.where((prog > 0) & (prog < 21), "pedestrian.moving", "pedestrian.standing").astype(object)
             agents.add("human.pedestrian.adult", s_l + rng.uniform(2.5, 6), d, ry, attr)
-    # parked vehicles along the kerb, construction zones, parked bicycles.
-    zones = [(side, a) for side, a in zip(rng.choice([-1, 1], 3), rng.uniform(lo, hi, 3))][: rng.poisson(0.9 * density)]
+    # parked vehicles along the kerb, construction zones (cones, barriers, works vehicle), parked bicycles.
+    # one zone near the ego's start (so short scenes have one too), sometimes more further on
+    starts = np.concatenate([[s_ego0 + rng.uniform(-25, 35)], rng.uniform(lo, hi, 2)])
+    zones = list(zip(rng.choice([-1, 1], 3), starts))[: 1 + min(rng.poisson(0.5 * density), 2)]
     for side, a in zones:
         n = int(rng.uniform(6, 12))
         for k in range(n):
             agents.add("movable_object.trafficcone", a + 2.5 * k, side * 7.4, 0.0, "")
             if k % 2 == 0:
                 agents.add("movable_object.barrier", a + 2.5 * k, side * 8.6, np.pi / 2, "")
+        if rng.random() < 0.6:  # a works vehicle parked at the end of the zone
+            agents.add("vehicle.construction", a + 2.5 * n + 5.0, side * 8.1,
+                       (0 if side < 0 else np.pi) + rng.normal(0, 0.05), "vehicle.parked")
     for side in (-1, 1):
         cursor = lo
         while cursor < hi:
             r = rng.random()
             cat = "vehicle.car" if r < 0.85 else ("vehicle.truck" if r < 0.95 else "vehicle.trailer")
             size = np.asarray(SIZES[cat]) * rng.uniform(0.9, 1.1, 3)
-            blocked = any(z_side == side and a - 8 < cursor < a + 35 for z_side, a in zones)
+            blocked = any(z_side == side and a - 8 < cursor < a + 45 for z_side, a in zones)
             if rng.random() < 0.35 * density and not blocked:
                 agents.add(cat, cursor + size[1] / 2, side * 8.25, (0 if side < 0 else np.pi) + rng.normal(0, 0.04),
                            "vehicle.parked", wlh=size)
