@@ -112,7 +112,7 @@ def test_tracking_equals_devkit(evaluated, case):
     assert not bad, "\n".join(bad)
     lm = ours["label_metrics"]
     for c in lm["gt"]:
-        if not math.isnan(lm["gt"][c]):
+        if not math.isnan(lm["ids"][c]):  # NaN: no recall threshold reached (worst values)
             assert lm["gt"][c] == lm["tp"][c] + lm["fn"][c] + lm["ids"][c]
 
 

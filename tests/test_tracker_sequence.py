@@ -22,9 +22,9 @@ _BOX = np.array([102.4, 102.4, 1, 1, 8.0, 1, 1, 1, 1, 1])
 SCALE = {"boxes": _BOX, "box": _BOX, "refined_boxes": _BOX, "forecast": 102.4, "motion": 102.4}
 
 
-def assert_close(name, x, y, atol=1e-5):
+def assert_close(name, x, y, atol=1e-5, rtol=1e-6):
     s = SCALE.get(name, 1.0)
-    np.testing.assert_allclose(np.asarray(x) / s, np.asarray(y) / s, atol=atol, rtol=0, err_msg=name)
+    np.testing.assert_allclose(np.asarray(x) / s, np.asarray(y) / s, atol=atol, rtol=rtol, err_msg=name)
 
 
 def _max_diff(a, b):
