@@ -43,11 +43,14 @@ def camera_rig(cfg):
 
 
 def random_frames(cfg, T, seed=0, ego_speed=1.0):
-    """Synthetic scene: random images, fixed camera rig, ego moving ~ego_speed m/frame with
-    small turns."""
+    """Synthetic scene: noisy copies of one random image per camera, a fixed camera rig, the
+    ego moving ~ego_speed m/frame with small turns."""
     rng = np.random.default_rng(seed)
     m = cfg.model
     w, h = m.image_size
+    # consecutive frames look alike (a base image + noise), as in a real scene; the base
+    # depends on the seed only (drawn first)
+    base = rng.integers(0, 256, (1, m.num_cameras, h, w, 3)).astype(np.int16)
     prev2cur = np.tile(np.eye(4, dtype=np.float32), (T, 1, 1))
     for t in range(1, T):
         yaw = rng.normal(0, 0.05)
@@ -55,8 +58,9 @@ def random_frames(cfg, T, seed=0, ego_speed=1.0):
         # ego moved forward: points move backward in the new frame
         prev2cur[t] = geometry.invert_transform(
             geometry.make_transform(np.array([ego_speed, 0.0, 0.0]), q)).astype(np.float32)
+    noise = rng.integers(-12, 13, (T, m.num_cameras, h, w, 3)).astype(np.int16)
     return dict(
-        images=rng.integers(0, 256, (T, m.num_cameras, h, w, 3), dtype=np.uint8),
+        images=np.clip(base + noise, 0, 255).astype(np.uint8),
         lidar2img=np.broadcast_to(camera_rig(cfg), (T,) + camera_rig(cfg).shape).copy(),
         prev2cur=prev2cur,
         timestamp=(np.arange(T) * 0.5).astype(np.float32),
@@ -91,7 +95,7 @@ def _lively(cfg, fraction, gain=8.0):
     kernel = head["kernel"] * gain
     bias = head["bias"].at[1:].add(-20.0)
     probe = with_head(kernel, bias)
-    frame = jax.tree_util.tree_map(lambda x: x[0], random_frames(cfg, 1, seed=123))
+    frame = jax.tree_util.tree_map(lambda x: x[0], random_frames(cfg, 1, seed=1))
     out, _ = jitted_forward(cfg)(probe, tracker.init_state(cfg), frame)
     car = np.asarray(out.refined_logits[: cfg.model.num_queries, 0])
     thr = np.log(cfg.tracker.record_threshold / (1 - cfg.tracker.record_threshold))

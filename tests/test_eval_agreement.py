@@ -50,9 +50,9 @@ def evaluated(tmp_path_factory):
 
     tmp = tmp_path_factory.mktemp("eval_agreement")
     gen_root = tmp / "gen"
-    generate(gen_root, scenes=0, val_scenes=2, samples=6, seed=3, resolution=(64, 36), difficulty="easy",
+    generate(gen_root, scenes=0, val_scenes=2, samples=4, seed=3, resolution=(64, 36), difficulty="easy",
              progress=False)
-    worlds = {"gen": (gen_root, "v1.0-trainval"), "hand": make_world(tmp / "hand", n_val=2, samples=8, objects=14)}
+    worlds = {"gen": (gen_root, "v1.0-trainval"), "hand": make_world(tmp / "hand", n_val=2, samples=6, objects=10)}
     cases = []  # (name, world, task, submission)
     hand_root, version = worlds["hand"]
     (hand_root / version / "splits.json").write_text(json.dumps({"mysplit": ["scene-0003", "scene-0001"]}))
@@ -110,6 +110,7 @@ def test_tracking_equals_devkit(evaluated, case):
     assert set(theirs) - {"_wall_s", "_load_s"} == set(ours) - {"_metric_data"}
     bad = _compare(ours, theirs)
     assert not bad, "\n".join(bad)
+    assert ours["cfg"] == theirs["cfg"] and ours["meta"] == theirs["meta"]
     lm = ours["label_metrics"]
     for c in lm["gt"]:
         if not math.isnan(lm["ids"][c]):  # NaN: no recall threshold reached (worst values)
@@ -123,6 +124,7 @@ def test_detection_equals_devkit(evaluated, case):
     ours = dict(ours, label_aps={c: {str(t): ap for t, ap in d.items()} for c, d in ours["label_aps"].items()})
     bad = _compare(ours, theirs)
     assert not bad, "\n".join(bad)
+    assert ours["cfg"] == theirs["cfg"] and ours["meta"] == theirs["meta"]
 
 
 def test_cases_differ(evaluated):

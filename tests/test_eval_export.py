@@ -10,7 +10,7 @@ from pfjax.classes import CLASS_RANGE, DETECTION_CLASSES, TRACKING_CLASSES, cate
 from pfjax.eval.export import detection_submission, tracking_submission
 from pfjax.eval.forecasting import forecasting_metrics
 from pfjax.eval.gt import Tables
-from pfjax.geometry import encode_boxes, invert_transform, make_transform, quaternion_to_matrix
+from pfjax.geometry import encode_boxes, invert_transform, make_transform, quaternion_to_matrix, quaternion_yaw
 from test_eval_helpers import make_world
 
 
@@ -148,3 +148,37 @@ def test_forecasting_metrics():
     np.testing.assert_allclose(m["cv_fde"], 0.5 * 0.5 * 4.0 ** 2 / 3, rtol=1e-5)
     out["boxes"][:, :, 0] += 5.0  # beyond the 2 m match: nothing counts
     assert forecasting_metrics([scene], [out])["num_pairs"] == 0
+
+
+def test_export_round_trip_loader(tmp_path):
+    """The loader's SceneData GT (LiDAR box code) exported equals the annotations' global boxes."""
+    from pfjax.data import LoaderConfig, load_scenes
+    from pfjax.world import generate
+
+    generate(tmp_path, scenes=0, val_scenes=1, samples=4, seed=5, resolution=(64, 36), progress=False)
+    scenes = load_scenes(tmp_path, "v1.0-trainval", "val", LoaderConfig(final_size=(64, 32), cache=False),
+                         progress=False)
+    tb = Tables(tmp_path, "v1.0-trainval")
+    outputs, expected = [], 0
+    for s in scenes:
+        ids = np.where(s.gt_mask, s.gt_ids, -1)
+        outputs.append(dict(boxes=s.gt_boxes, scores=np.ones(s.gt_mask.shape), labels=s.gt_labels, ids=ids,
+                            valid=s.gt_mask))
+    sub = detection_submission(scenes, outputs)
+    for s in scenes:
+        for t, tok in enumerate(s.sample_tokens):
+            got = sub["results"][tok]
+            for g in np.flatnonzero(s.gt_mask[t]):
+                a = tb.anns_by_token[s.gt_tokens[t, g]]
+                name = DETECTION_CLASSES[s.gt_labels[t, g]]
+                if np.hypot(*s.gt_boxes[t, g, :2]) > CLASS_RANGE[name]:
+                    continue
+                expected += 1
+                b = min(got, key=lambda b: np.linalg.norm(np.subtract(b["translation"], a["translation"])))
+                np.testing.assert_allclose(b["translation"], a["translation"], atol=2e-3)  # float32 box code
+                np.testing.assert_allclose(b["size"], a["size"], rtol=1e-4)
+                # the LiDAR frame is tilted against the ground: the box keeps its yaw, as mmdet3d's export
+                dyaw = quaternion_yaw(np.array(b["rotation"])) - quaternion_yaw(np.array(a["rotation"]))
+                assert abs((dyaw + np.pi) % (2 * np.pi) - np.pi) < 1e-4
+                assert b["detection_name"] == name
+    assert expected > 0 and expected == sum(len(v) for v in sub["results"].values())

@@ -89,7 +89,7 @@ def make_world(root, n_val=3, n_train=1, samples=14, objects=24, seed=0) -> tupl
         objs = [("static_object.bicycle_rack", 0, samples - 1, rack_c, np.zeros(2), eyaw, (2.0, 6.0, 1.5))]
         objs += [("vehicle.bicycle", 0, samples - 1, rack_c + edir * d, np.zeros(2), eyaw, None) for d in (-1.5, 1.5)]
         for oi in range(objects):
-            cat = MIX[oi % len(MIX)]
+            cat = MIX[(oi * 7) % len(MIX)]
             s0 = int(rng.integers(0, samples // 2))
             s1 = int(rng.integers(s0 + 1, samples))
             pos = ego0 + edir * rng.uniform(-30, 70) + np.array([-edir[1], edir[0]]) * rng.uniform(-45, 45)

@@ -1,5 +1,6 @@
 """Model shapes and switches at shape level (jax.eval_shape: no compute), paper configs."""
 import dataclasses
+import functools
 
 import jax
 import numpy as np
@@ -11,24 +12,13 @@ from pfjax.configs import CONFIGS, get_config, override
 RNG = jax.random.PRNGKey(0)
 
 
+@functools.lru_cache(maxsize=None)
 def param_shapes(cfg):
     return jax.eval_shape(lambda r: models.init(r, cfg), RNG)
 
 
 def count(tree):
     return sum(int(np.prod(x.shape)) for x in jax.tree_util.tree_leaves(tree))
-
-
-def forward_shapes(cfg, train=False):
-    p = param_shapes(cfg)
-    return jax.eval_shape(
-        lambda p, r: models.frame_forward(p, cfg, tracker.init_state(cfg), models.dummy_frame(cfg),
-                                          train=train, rng=r), p, RNG)[0]
-
-
-def step_shapes(cfg):
-    p = param_shapes(cfg)
-    return jax.eval_shape(lambda p: tracker.step(p, cfg, tracker.init_state(cfg), models.dummy_frame(cfg)), p)
 
 
 def check_outputs(cfg, out):
@@ -41,6 +31,16 @@ def check_outputs(cfg, out):
     assert out.query_ref.shape == (Q, 3) and out.refined_ref.shape == (Q, 3)
     assert out.queue_feat.shape == (Q, H, C) and out.queue_mask.shape == (Q, H)
     assert out.valid.shape == (Q,) and out.valid.dtype == bool
+
+
+def forward_and_step_shapes(cfg, p, train=False):
+    """One trace: FrameOutputs shapes of frame_forward and (state, outputs) of a step."""
+    def both(p, r):
+        s0, f0 = tracker.init_state(cfg), models.dummy_frame(cfg)
+        out, _ = models.frame_forward(p, cfg, s0, f0, train=train, rng=r)
+        return out, tracker.step(p, cfg, s0, f0)
+
+    return jax.eval_shape(both, p, RNG)
 
 
 # Every ablation switch of the paper, grouped so that each code path is traced once.
@@ -58,13 +58,7 @@ SMALLER = {1: True, 2: True, 3: True}   # sets that remove modules -> fewer para
 def test_every_ablation_switch_builds_and_steps(i):
     cfg = override(get_config("tiny"), **SWITCHES[i])
     p = param_shapes(cfg)
-
-    def both(p, r):
-        s0, f0 = tracker.init_state(cfg), models.dummy_frame(cfg)
-        out, _ = models.frame_forward(p, cfg, s0, f0, train=True, rng=r)
-        return out, tracker.step(p, cfg, s0, f0)
-
-    out, (state, outs) = jax.eval_shape(both, p, RNG)
+    out, (state, outs) = forward_and_step_shapes(cfg, p, train=True)
     check_outputs(cfg, out)
     assert outs["boxes"].shape == (150, 10) and outs["forecast"].shape == (150, cfg.model.fut_len, 2)
     assert outs["ids"].dtype == np.int32 and outs["valid"].dtype == bool
@@ -81,8 +75,8 @@ def test_paper_configs_build_and_run_one_frame_at_shape_level(name):
     assert m.image_size == {"paper_s": (800, 320), "paper_f": (1600, 640)}[name]
     n = count(param_shapes(cfg))
     assert 40e6 < n < 120e6, n      # VoVNetV2-99 (~ 50-60 M) + PETR head + PF-Track modules
-    check_outputs(cfg, forward_shapes(cfg))
-    state, outs = step_shapes(cfg)
+    out, (state, outs) = forward_and_step_shapes(cfg, param_shapes(cfg))
+    check_outputs(cfg, out)
     assert outs["boxes"].shape == (150, 10) and outs["ids"].shape == (150,)
     assert state.feat.shape == (cfg.tracker.num_slots, 256)
 
@@ -94,8 +88,7 @@ def test_backbones_are_stride_16():
         bcfg = get_config("paper_s").model.backbone.replace(name=name)
         net = make_backbone(bcfg)
         x = jax.ShapeDtypeStruct((1, 128, 352, 3), jnp.float32)
-        p = jax.eval_shape(lambda r, x: net.init(r, x), RNG, x)
-        y = jax.eval_shape(lambda p, x: net.apply(p, x), p, x)
+        y, _ = jax.eval_shape(lambda r, x: net.init_with_output(r, x), RNG, x)
         assert y.shape == (1, 8, 22, 256), (name, y.shape)
 
 

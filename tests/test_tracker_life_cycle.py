@@ -216,3 +216,16 @@ def test_write_tracks_training_interface_and_gradients():
     assert float(jnp.abs(gf[2]).sum()) > 0 and float(jnp.abs(gm).sum()) == 0
     s = tracker.write_tracks(state, out, source, new_track=source >= 0)
     assert np.asarray(s.ids).tolist() == [-1] * 4 + [0] + [-1] * (K - 5) and int(s.next_id) == 1
+
+
+def test_track_propagated_out_of_range_dies():
+    cfg = CFG
+    state = tracker.init_state(cfg)
+    state, _, _ = run_frame(cfg, state, make_outputs(dets=[(0, 0.9, (-50.0, 0.0, 0.0), (0.0, 0.0))]))
+    assert int(np.asarray(state.live).sum()) == 1
+    slot = int(np.flatnonzero(np.asarray(state.live))[0])
+    move = np.eye(4, dtype=np.float32)
+    move[0, 3] = -3.0                                    # ego drove 3 m forward: object now at -53 m
+    state, outs, aux = run_frame(cfg, state, make_outputs(tracks=[(slot, 0.9, (-51.0, 0.0, 0.0), (0.0, 0.0))]),
+                                 dict(prev2cur=move, timestamp=np.float32(0.5)))
+    assert not bool(np.asarray(state.live).any()) and int(aux["deaths"]) == 1

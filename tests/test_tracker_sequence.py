@@ -115,11 +115,11 @@ def _garbage(state, seed, nan=True):
 
 
 def test_garbage_in_dead_slots_changes_no_live_output(params, frames):
-    state = _state_after(params, frames, 2)
+    state = _state_after(params, frames, 5)
     live = np.asarray(state.live)
     assert live.any() and (~live).any(), "need both live and dead slots"
     dirty = _garbage(state, 0)
-    frame = jax.tree_util.tree_map(lambda x: x[3], frames)
+    frame = jax.tree_util.tree_map(lambda x: x[5], frames)
     # frame_forward: every output row of a valid query is unchanged
     fwd = jitted_forward(CFG)
     a, _ = fwd(params, state, frame)
@@ -143,12 +143,12 @@ def test_garbage_in_dead_slots_changes_no_live_output(params, frames):
 def test_slot_permutation_equivariance(params, frames):
     """Cross-object attention (and the decoder's self-attention) see live slots as a set:
     permuting the K slots permutes the slot outputs and leaves the fresh queries unchanged."""
-    state = _state_after(params, frames, 2)
+    state = _state_after(params, frames, 5)
     assert int(np.asarray(state.live).sum()) >= 2
     perm = np.random.default_rng(0).permutation(K)
     permuted = jax.tree_util.tree_map(
         lambda x: x[perm] if (x.ndim >= 1 and x.shape[0] == K) else x, state)
-    frame = jax.tree_util.tree_map(lambda x: x[3], frames)
+    frame = jax.tree_util.tree_map(lambda x: x[5], frames)
     fwd = jitted_forward(CFG)
     a, _ = fwd(params, state, frame)
     b, _ = fwd(params, permuted, frame)
@@ -171,14 +171,15 @@ def _rss_mb():
 def test_soak_2000_frames_finite_unique_ids_flat_memory(params):
     chunk, n_chunks = T, 2000 // T
     state = tracker.init_state(CFG)
-    frames = random_frames(CFG, chunk, seed=7, ego_speed=2.0)
+    frames = random_frames(CFG, chunk, seed=1, ego_speed=2.0)
+    looks = [frames["images"], random_frames(CFG, chunk, seed=2)["images"]]
     assert 2000 // T * T == 2000
     rss = []
     births = 0
     for c in range(n_chunks):
         # new random images per chunk; the same shapes -> no recompile
-        if c % 25 == 0:
-            frames["images"] = np.random.default_rng(c).integers(0, 256, frames["images"].shape, dtype=np.uint8)
+        # alternate two looks: on seed 1 objects are born, on seed 2 they fade and die
+        frames["images"] = looks[c % 2]
         state, out = tracker.track_sequence(params, CFG, frames, state=state)
         out = jax.device_get(out)
         for name in ["boxes", "scores", "forecast"]:

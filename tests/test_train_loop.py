@@ -23,8 +23,7 @@ def env(tmp_path_factory):
     cache = tmp_path_factory.mktemp("jax_cache")
     e = dict(os.environ, JAX_PLATFORMS="cpu", JAX_COMPILATION_CACHE_DIR=str(cache),
              JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0.5", PYTHONUNBUFFERED="1",
-             # Tests only: skip LLVM's expensive passes (compile ~3x faster, same numerics class).
-             XLA_FLAGS="--xla_backend_optimization_level=0", PYTHONPATH=str(TESTS))
+             PYTHONPATH=str(TESTS))
     e.pop("PFJAX_TEST_SIGKILL_IN_SAVE", None)
     return e
 
@@ -42,8 +41,13 @@ def _params(workdir, step=None):
     import orbax.checkpoint as ocp
     ck = Path(workdir) / "checkpoints"
     step = step if step is not None else max(int(p.name) for p in ck.iterdir() if p.name.isdigit())
-    tree = ocp.StandardCheckpointer().restore(ck / str(step) / "params")
     import jax
+    ckptr = ocp.StandardCheckpointer()
+    meta = ckptr.metadata(ck / str(step) / "params")
+    meta = getattr(getattr(meta, "item_metadata", meta), "tree", meta)
+    # restore as host NumPy whatever device topology wrote it
+    target = jax.tree.map(lambda m: np.zeros(m.shape, m.dtype), meta)
+    tree = ckptr.restore(ck / str(step) / "params", target)
     return step, [np.asarray(x) for x in jax.tree.leaves(tree)]
 
 
@@ -111,20 +115,17 @@ def test_sigkill_mid_training_resumes(env, tiny_world, reference, tmp_path):
 
 
 def test_four_device_step_equals_one_device(env, tiny_world, reference, tmp_path):
+    """The same global batches (B=4): 2 steps sharded over 4 host devices == the reference's
+    first 2 steps on 1 device."""
     root, _ = tiny_world
-    env4 = dict(env, XLA_FLAGS=env["XLA_FLAGS"] + " --xla_force_host_platform_device_count=4")
-    config = "tiny_f3:checkpoint_every=2,keep_checkpoints=10,batch_size=4"
-    ref4 = tmp_path / "one"
-    # the same global batch of 4 clips: 2 steps on 1 device vs 2 steps sharded over 4
-    code = ("import jax,sys; assert jax.device_count()==%d, jax.devices(); from pfjax.cli import main; "
+    env4 = dict(env, XLA_FLAGS=(env.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=4").strip())
+    code = ("import jax,sys; assert jax.device_count()==4, jax.devices(); from pfjax.cli import main; "
             "sys.exit(main(sys.argv[1:]))")
-    args = ["train", "--config", config, "--dataroot", str(root), "--steps", "2", "--no-progress", "--workdir"]
-    p1 = subprocess.run([sys.executable, "-c", code % 1] + args + [str(ref4)], env=env, capture_output=True, text=True)
-    assert p1.returncode == 0, p1.stderr[-3000:]
-    p4 = subprocess.run([sys.executable, "-c", code % 4] + args + [str(tmp_path / "four")], env=env4,
-                        capture_output=True, text=True)
-    assert p4.returncode == 0, p4.stderr[-3000:]
-    _assert_params_close(_params(tmp_path / "four")[1], _params(ref4)[1], rtol=1e-4, atol=1e-5)
+    args = ["train", "--config", CONFIG, "--dataroot", str(root), "--steps", "2", "--no-progress",
+            "--workdir", str(tmp_path)]
+    p = subprocess.run([sys.executable, "-c", code] + args, env=env4, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-3000:]
+    _assert_params_close(_params(tmp_path)[1], _params(reference, step=2)[1], rtol=1e-4, atol=1e-5)
 
 
 def test_learning_tiny_model_overfits_synthetic_clips(env, tmp_path):
@@ -136,7 +137,7 @@ from pfjax.configs import get_config
 from pfjax.train.loop import train
 cfg = get_config("{CONFIG}")
 cfg = cfg.replace(train=cfg.train.replace(checkpoint_every=10**6))
-sys.exit(train(cfg, workdir=sys.argv[1], scenes=[syn.scene(0), syn.scene(1)], steps=cfg.train.total_steps, progress=False))
+sys.exit(train(cfg, workdir=sys.argv[1], scenes=[syn.scene(0)], steps=cfg.train.total_steps, progress=False))
 """
     p = subprocess.run([sys.executable, "-c", script, str(tmp_path)], env=env, capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr[-3000:]

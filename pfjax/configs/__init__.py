@@ -29,7 +29,7 @@ def tiny() -> Config:
             dropout=0.1, num_decoder_layers=2, num_queries=16, depth_bins=8, hist_len=3,
             fut_len=4, num_cross_frame_layers=1, num_cross_object_layers=1, num_motion_layers=1,
             motion_dim=16, motion_ffn_dim=32,
-            backbone=BackboneConfig(name="small_cnn", widths=(8, 8, 16, 16), blocks=(0, 0, 0, 0),
+            backbone=BackboneConfig(name="small_cnn", widths=(8, 16, 16), blocks=(0, 0, 0),
                                     out_channels=32),
         ),
         tracker=TrackerConfig(num_slots=12, max_age=3, max_outputs=150),
@@ -39,14 +39,16 @@ def tiny() -> Config:
 def cpu_default() -> Config:
     """The CPU default: 6 cameras at 352x128 (stride 16 -> 22x8 tokens each, 1056 keys),
     C=128 (4 heads of 32), FFN 512, 3 decoder layers, 150 detection queries, 96 track slots,
-    32 depth bins, hist_len 3, fut_len 8, max_age 7.
+    32 depth bins, 1 cross-frame / cross-object / motion layer (motion head 64-d), hist_len 3,
+    fut_len 8, max_age 7. ~2.8 GFLOP per frame (XLA cost analysis of one step).
 
-    Why: on 2 CPU cores the budget for ~20 frames/s is ~2-3 GFLOP per frame. 352x128 keeps the
-    nuScenes 1600x900 aspect after the usual crop and ~2.2 px per metre at 20 m for a car;
-    the cost splits roughly backbone 1/3 (6 images of a 4-stage 24-128 channel CNN), decoder
-    1/2 (150+96 queries x 1056 keys), past/future reasoning the rest. 150 queries and 96
-    slots are >2x the objects a synthetic (or nuScenes) frame holds in range; 3 layers and
-    32 bins halve the paper's decoder/PE cost with the smallest loss in PETR's ablations.
+    Why: on 2 CPU cores (~60-85 GFLOP/s fp32 matmul measured) ~20 frames/s leaves ~3 GFLOP
+    per frame. 352x128 keeps the nuScenes aspect after PF-Track's bottom crop (a car at
+    20 m is ~15 px wide). The backbone is a space-to-depth patch CNN (strided patch convs
+    as matmuls, two residual 3x3 blocks; ~0.8 GFLOP for six images) because XLA:CPU runs
+    matmuls far closer to peak than small convolutions. The decoder (150 + 96 queries x
+    1056 keys, 3 layers, ~1 GFLOP) is the rest of the budget; 150 queries and 96 slots are
+    >2x the objects a synthetic (or nuScenes) frame holds in range. Trains in hours on CPU.
     """
     return Config(
         name="cpu_default",
@@ -55,7 +57,7 @@ def cpu_default() -> Config:
             dropout=0.1, num_decoder_layers=3, num_queries=150, depth_bins=32, hist_len=3,
             fut_len=8, num_cross_frame_layers=1, num_cross_object_layers=1, num_motion_layers=1,
             motion_dim=64, motion_ffn_dim=256,
-            backbone=BackboneConfig(name="small_cnn", widths=(24, 48, 96, 128), blocks=(0, 1, 1, 1),
+            backbone=BackboneConfig(name="small_cnn", widths=(32, 64, 128), blocks=(0, 1, 1),
                                     out_channels=128),
         ),
         tracker=TrackerConfig(num_slots=96, max_age=7),
@@ -118,16 +120,22 @@ def f3() -> Config:
                   checkpoint_every=100)
 
 
+def _tiny_train(stage: str) -> Config:
+    cfg = _stage(tiny, stage, batch_size=4, total_steps=300, warmup_steps=0, lr=2e-3, gt_capacity=16,
+                 checkpoint_every=10)
+    # No dropout: the training tests overfit a few clips (and compare runs to float tolerance).
+    return cfg.replace(model=cfg.model.replace(dropout=0.0))
+
+
 def tiny_f1() -> Config:
-    """Test stage: the tiny model, 1-frame clips, B=2, no warmup; runs in seconds per step."""
-    return _stage(tiny, "f1", batch_size=2, total_steps=200, warmup_steps=0, lr=1e-3, gt_capacity=16,
-                  checkpoint_every=10)
+    """Test stage: the tiny model (dropout 0), 1-frame clips, B=4, lr 2e-3 no warmup, 300 steps."""
+    return _tiny_train("f1")
 
 
 def tiny_f3() -> Config:
-    """Test stage: the tiny model, 3-frame clips, B=2, no warmup."""
-    return _stage(tiny, "f3", batch_size=2, total_steps=200, warmup_steps=0, lr=1e-3, gt_capacity=16,
-                  checkpoint_every=10)
+    """Test stage: the tiny model (dropout 0), 3-frame clips, B=4, lr 2e-3 no warmup, 300 steps;
+    ~0.05 s/step on 2 CPU cores. tests/test_train_loop.py overfits it on one synthetic scene."""
+    return _tiny_train("f3")
 
 
 def paper_s_f1() -> Config:

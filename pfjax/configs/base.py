@@ -28,8 +28,8 @@ class _Replace:
 @dataclasses.dataclass(frozen=True)
 class BackboneConfig(_Replace):
     name: str = "small_cnn"            # small_cnn | resnet50 | vovnet99
-    widths: tuple = (16, 32, 48, 64)   # small_cnn stage widths (strides 2, 4, 8, 16)
-    blocks: tuple = (1, 1, 1, 1)       # small_cnn extra 3x3 convs per stage
+    widths: tuple = (32, 64, 128)      # small_cnn stage widths (strides 4, 8, 16)
+    blocks: tuple = (0, 1, 1)          # small_cnn residual 3x3 conv blocks per stage
     out_channels: int = 64             # neck output (= model dim C after input projection)
     dtype: str = "float32"
 
@@ -85,6 +85,8 @@ class TrackerConfig(_Replace):
     class_filter: bool = True          # only the 7 tracking classes live and are emitted
     tracking_labels: tuple = TRACKING_LABELS
     ego_rotate: bool = True            # rotate yaw/velocity/stored motion by ego motion (§4 option)
+    drop_outside: bool = True          # a track whose propagated ref point leaves pc_range (x, y) dies
+                                       # (pfjax: PETR clips such refs; the slot would leak otherwise)
 
 
 @dataclasses.dataclass(frozen=True)

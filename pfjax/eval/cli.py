@@ -53,6 +53,7 @@ def run(args) -> int:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
         (out / "metrics_summary.json").write_text(json.dumps(public, indent=2))
+        (out / "metrics_details.json").write_text(json.dumps(_jsonable(summary["_metric_data"]), indent=2))
         if task == "tracking":
             report.tracking_curves(summary, out / "plots")
     if args.json:

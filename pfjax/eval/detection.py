@@ -20,6 +20,7 @@ import numpy as np
 from pfjax.classes import CLASS_RANGE, DETECTION_CLASSES
 from pfjax.eval.gt import Tables
 from pfjax.eval.validate import parse_results, read_results
+from pfjax.geometry import quaternion_yaw
 
 CLASS_NAMES = ("car", "truck", "bus", "trailer", "construction_vehicle", "pedestrian", "motorcycle", "bicycle",
                "traffic_cone", "barrier")  # the devkit config's class_range order
@@ -29,13 +30,6 @@ CONFIG = {"class_range": {c: CLASS_RANGE[c] for c in CLASS_NAMES}, "dist_fcn": "
 TP_METRICS = ("trans_err", "scale_err", "orient_err", "vel_err", "attr_err")
 NELEM = 101
 assert set(CLASS_NAMES) == set(DETECTION_CLASSES)
-
-
-def _yaw(q) -> float:
-    from pfjax.eval.gt import _rotation_matrix
-
-    v = np.dot(_rotation_matrix(q), np.array([1, 0, 0]))
-    return float(np.arctan2(v[1], v[0]))
 
 
 def _angle_diff(x, y, period):
@@ -56,36 +50,59 @@ def _no_predictions() -> dict:
                 **{k: np.ones(NELEM) for k in TP_METRICS})
 
 
-def accumulate(gt: dict, pred: dict, class_name: str, dist_th: float) -> dict:
-    """The devkit's ``accumulate`` -> metric data dict of [101] arrays."""
-    npos = sum(1 for bs in gt.values() for b in bs if b.name == class_name)
-    if npos == 0:
-        return _no_predictions()
+def _yaws(boxes) -> np.ndarray:
+    """Yaw of each box's rotation (the devkit's ``quaternion_yaw``), vectorised."""
+    if not boxes:
+        return np.zeros(0)
+    q = np.array([b.rotation for b in boxes], dtype=float)
+    return quaternion_yaw(q / np.linalg.norm(q, axis=-1, keepdims=True))
+
+
+def class_data(gt: dict, pred: dict, class_name: str) -> dict:
+    """What ``accumulate`` needs for one class, shared by its 4 distance thresholds."""
+    gts = {tok: [b for b in bs if b.name == class_name] for tok, bs in gt.items()}
+    npos = sum(len(v) for v in gts.values())
     plist = [b for bs in pred.values() for b in bs if b.name == class_name]
     confs = [b.score for b in plist]
     order = [i for (_, i) in sorted((v, i) for (i, v) in enumerate(confs))][::-1]
+    plist = [plist[i] for i in order]
+    dists = []  # per prediction (in rank order): xy distances to the GT of its sample, GT order
+    gxy = {tok: np.array([g.translation[:2] for g in v], dtype=float).reshape(-1, 2) for tok, v in gts.items()}
+    for p in plist:
+        g = gxy[p.sample_token]
+        dx, dy = g[:, 0] - p.translation[0], g[:, 1] - p.translation[1]
+        dists.append(np.sqrt(dx * dx + dy * dy))
+    return dict(npos=npos, gts=gts, plist=plist, dists=dists, pyaw=_yaws(plist),
+                gyaw={tok: _yaws(v) for tok, v in gts.items()})
+
+
+def accumulate(data: dict, class_name: str, dist_th: float) -> dict:
+    """The devkit's ``accumulate`` (greedy by score, nearest untaken GT) -> [101] metric arrays."""
+    if data["npos"] == 0:
+        return _no_predictions()
     tp, conf, match = [], [], {k: [] for k in TP_METRICS + ("conf",)}
-    taken = set()
+    taken = {tok: np.zeros(len(v), bool) for tok, v in data["gts"].items()}
     period = np.pi if class_name == "barrier" else 2 * np.pi
-    for ind in order:
-        p = plist[ind]
-        best, best_i = np.inf, None
-        for gi, g in enumerate(gt[p.sample_token]):
-            if g.name == class_name and (p.sample_token, gi) not in taken:
-                d = np.linalg.norm(np.array(p.translation[:2]) - np.array(g.translation[:2]))
-                if d < best:
-                    best, best_i = d, gi
-        tp.append(1 if best < dist_th else 0)
+    for k, (p, d) in enumerate(zip(data["plist"], data["dists"])):
+        tk = taken[p.sample_token]
+        best = np.inf
+        if len(d):
+            dd = np.where(tk, np.inf, d)
+            gi = int(np.argmin(dd))
+            best = dd[gi]
+        is_match = best < dist_th
+        tp.append(1 if is_match else 0)
         conf.append(p.score)
-        if best < dist_th:
-            taken.add((p.sample_token, best_i))
-            g = gt[p.sample_token][best_i]
+        if is_match:
+            tk[gi] = True
+            g = data["gts"][p.sample_token][gi]
             match["trans_err"].append(best)
-            match["vel_err"].append(np.linalg.norm(np.array(p.velocity) - np.array(g.velocity)))
+            dv = np.array(p.velocity) - np.array(g.velocity)
+            match["vel_err"].append(np.sqrt(dv[0] * dv[0] + dv[1] * dv[1]))
             sa, sr = np.array(g.size), np.array(p.size)
             inter = np.prod(np.minimum(sa, sr))
             match["scale_err"].append(1 - inter / (np.prod(sa) + np.prod(sr) - inter))
-            match["orient_err"].append(abs(_angle_diff(_yaw(g.rotation), _yaw(p.rotation), period)))
+            match["orient_err"].append(abs(_angle_diff(data["gyaw"][p.sample_token][gi], data["pyaw"][k], period)))
             match["attr_err"].append(1 - (np.nan if g.attribute_name == "" else float(g.attribute_name == p.attribute_name)))
             match["conf"].append(p.score)
     if not match["trans_err"]:
@@ -93,7 +110,7 @@ def accumulate(gt: dict, pred: dict, class_name: str, dist_th: float) -> dict:
     fp = np.cumsum([1 - t for t in tp]).astype(float)
     tp = np.cumsum(tp).astype(float)
     prec = tp / (fp + tp)
-    rec = tp / float(npos)
+    rec = tp / float(data["npos"])
     rec_interp = np.linspace(0, 1, NELEM)
     out = dict(recall=rec_interp, precision=np.interp(rec_interp, rec, prec, right=0),
                confidence=np.interp(rec_interp, rec, np.array(conf), right=0))
@@ -134,8 +151,9 @@ def evaluate_detection(dataroot, version: str, split: str, results, tables: Tabl
     label_aps, label_tp, mds = {}, {}, {}
     for c in CLASS_NAMES:
         label_aps[c] = {}
+        data_c = class_data(gt, pred, c)
         for th in cfg["dist_ths"]:
-            mds[(c, th)] = accumulate(gt, pred, c, th)
+            mds[(c, th)] = accumulate(data_c, c, th)
             label_aps[c][th] = calc_ap(mds[(c, th)], cfg["min_recall"], cfg["min_precision"])
         label_tp[c] = {}
         for m in TP_METRICS:

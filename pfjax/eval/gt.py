@@ -173,7 +173,9 @@ class Tables:
     def filter_boxes(self, boxes: dict, class_range: dict) -> dict:
         """``add_center_dist`` + ``filter_eval_boxes``: range, zero points, bike racks (in place)."""
         for tok, bs in boxes.items():
-            ego = self.ego_translation[tok]
+            ego = self.ego_translation.get(tok)
+            if ego is None:
+                raise DatasetError("sample has no LIDAR_TOP keyframe sample_data (needed for the ego pose)", token=tok)
             for b in bs:
                 dx, dy = b.translation[0] - ego[0], b.translation[1] - ego[1]
                 b.ego_dist = float(np.sqrt(np.sum(np.array([dx, dy]) ** 2)))
@@ -195,9 +197,9 @@ class Tables:
 def _rotation_matrix(q) -> np.ndarray:
     """pyquaternion's ``rotation_matrix`` (normalised q, Q(q) @ conj(Qbar(q)).T)."""
     q = np.asarray(q, dtype=float)
-    n = np.sqrt(np.dot(q, q))
-    if abs(1.0 - n * n) > 1e-14 and n > 0:  # pyquaternion's is_unit tolerance
-        q = q / n
+    ss = np.dot(q, q)
+    if not abs(1.0 - ss) < 1e-14 and ss > 0:  # pyquaternion's is_unit, then q / norm
+        q = q / np.sqrt(ss)
     w, x, y, z = q
     qm = np.array([[w, -x, -y, -z], [x, w, -z, y], [y, z, w, -x], [z, -y, x, w]])
     qb = np.array([[w, -x, -y, -z], [x, w, z, -y], [y, -z, w, x], [z, y, -x, w]])

@@ -64,33 +64,39 @@ def accumulate(scenes: list, threshold: float | None) -> dict:
         for gids, pids, pscores, dist in scene:
             if threshold is not None and len(pids):
                 keep = pscores >= threshold
-                pids, pscores, dist = pids[keep], pscores[keep], dist[:, keep]
+                if not keep.all():
+                    pids, pscores, dist = pids[keep], pscores[keep], dist[:, keep]
             n, m = len(gids), len(pids)
             if n == 0 and m == 0:
                 continue
             frames += 1
             status = [MISS] * n
-            hmatched = np.zeros(m, bool)
+            nmatched = 0
             if n and m:
                 d = dist.copy()
-                col = {h: j for j, h in enumerate(pids.tolist())}
+                plist = pids.tolist()
                 omatched = np.zeros(n, bool)
-                for i, o in enumerate(gids):
-                    j = col.get(last.get(o, None), None) if o in last else None
-                    if j is None or hmatched[j] or not np.isfinite(d[i, j]):
-                        continue
-                    omatched[i] = hmatched[j] = True
-                    status[i] = MATCH
-                    dsum.append(d[i, j])
-                    if threshold is None:
-                        tp_scores.append(pscores[j])
-                d[omatched, :] = np.nan
-                d[:, hmatched] = np.nan
+                hmatched = np.zeros(m, bool)
+                if last:  # 1. keep previous matches (objects in GT order, first claim wins)
+                    col = {h: j for j, h in enumerate(plist)}
+                    for i, o in enumerate(gids):
+                        j = col.get(last.get(o, -1), -1)
+                        if j < 0 or hmatched[j] or not np.isfinite(d[i, j]):
+                            continue
+                        omatched[i] = hmatched[j] = True
+                        status[i] = MATCH
+                        dsum.append(d[i, j])
+                        nmatched += 1
+                        if threshold is None:
+                            tp_scores.append(pscores[j])
+                    if nmatched:
+                        d[omatched, :] = np.nan
+                        d[:, hmatched] = np.nan
                 valid = np.isfinite(d)
-                if valid.any():
+                if valid.any():  # 2. Hungarian on the rest
                     rows, cols = _assign(d, valid)
                     for i, j in zip(rows.tolist(), cols.tolist()):
-                        o, h = gids[i], int(pids[j])
+                        o, h = gids[i], plist[j]
                         if o in last and last[o] != h:
                             status[i] = SWITCH
                         else:
@@ -98,18 +104,19 @@ def accumulate(scenes: list, threshold: float | None) -> dict:
                             if threshold is None:
                                 tp_scores.append(pscores[j])
                         last[o] = h
-                        hmatched[j] = True
                         dsum.append(d[i, j])
-            fps += m - int(hmatched.sum())
-            for i, o in enumerate(gids):
-                status_of.setdefault(o, []).append(status[i])
-                s = status[i]
-                matches += s == MATCH
-                switches += s == SWITCH
-                misses += s == MISS
+                    nmatched += len(rows)
+            fps += m - nmatched
+            for o, st in zip(gids, status):
+                status_of.setdefault(o, []).append(st)
+            ns = status.count(SWITCH)
+            nm = status.count(MATCH)
+            matches += nm
+            switches += ns
+            misses += n - nm - ns
         objects.extend(status_of.values())
-    return dict(num_frames=frames, num_matches=int(matches), num_switches=int(switches), num_false_positives=fps,
-                num_misses=int(misses), dist_sum=float(np.sum(dsum)) if dsum else 0.0, objects=objects,
+    return dict(num_frames=frames, num_matches=matches, num_switches=switches, num_false_positives=fps,
+                num_misses=misses, dist_sum=float(np.sum(dsum)) if dsum else 0.0, objects=objects,
                 tp_scores=tp_scores)
 
 
@@ -124,24 +131,24 @@ def clear_metrics(acc: dict) -> dict:
     mt = ml = frag = 0
     tid = lgd = 0.0
     missed = 0
-    for s in acc["objects"]:
-        s = np.asarray(s)
-        tracked = np.flatnonzero(s != MISS)
-        ratio = len(tracked) / len(s)
+    for s in acc["objects"]:  # statuses of one object; MISS == 0, so truthy = tracked
+        n = len(s)
+        tracked = n - s.count(MISS)
+        ratio = tracked / n
         mt += ratio >= 0.8
         ml += ratio < 0.2
-        if len(tracked) == 0:
+        if tracked == 0:
             missed += 1
             continue
-        first, lastk = tracked[0], tracked[-1]
-        seg = s[first:lastk + 1] == MISS
-        frag += int(np.sum(seg[1:] & ~seg[:-1]))
+        first = next(i for i, x in enumerate(s) if x)
+        last = n - 1 - next(i for i, x in enumerate(reversed(s)) if x)
+        frag += sum(1 for k in range(first + 1, last + 1) if not s[k] and s[k - 1])
         tid += first * 0.5
-        miss = s == MISS
         gap = cur = 0
-        for x in miss.tolist():
-            cur = cur + 1 if x else 0
-            gap = max(gap, cur)
+        for x in s:
+            cur = 0 if x else cur + 1
+            if cur > gap:
+                gap = cur
         lgd += gap * 0.5
     nobjects = len(acc["objects"])
     matched = nobjects - missed

@@ -1,7 +1,7 @@
 """Backbone + neck: images of all cameras -> one stride-16 feature map each (PFTRACK.md §2).
 
-* ``SmallCNN``: the CPU default, four stride-2 stages (GroupNorm, ReLU, optional residual
-  3x3 blocks) and a 1x1 projection to C.
+* ``SmallCNN``: the CPU default, space-to-depth patch stages at strides 4, 8, 16 (GroupNorm,
+  ReLU, optional residual 3x3 blocks) and a 1x1 projection to C.
 * ``ResNet50``: bottleneck stages [3, 4, 6, 3]; neck fuses C4 (1024) with upsampled C5 (2048).
 * ``VoVNet99``: VoVNetV2-99 shapes (OSA modules, 5 layers each, stage channels
   [128, 160, 192, 224] -> [256, 512, 768, 1024], blocks [1, 3, 9, 3], eSE, identity
@@ -55,15 +55,25 @@ def fpn_fuse(c4, c5, out_ch):
     return nn.Conv(out_ch, (3, 3), padding=1, name="fpn_out")(l4 + up)
 
 
+def space_to_depth(x, r):
+    """[N, H, W, C] -> [N, H/r, W/r, r*r*C] (H, W divisible by r)."""
+    n, h, w, c = x.shape
+    x = x.reshape(n, h // r, r, w // r, r, c).transpose(0, 1, 3, 2, 4, 5)
+    return x.reshape(n, h // r, w // r, r * r * c)
+
+
 class SmallCNN(nn.Module):
-    widths: tuple
-    blocks: tuple
-    out_channels: int
+    """CPU default: three stages at strides 4, 8, 16. Each stage is a space-to-depth
+    (x4, then x2) + Dense (a strided patch conv written as a matmul, which XLA:CPU runs near
+    matmul speed) + GroupNorm + ReLU, then ``blocks[i]`` residual 3x3 conv blocks."""
+    widths: tuple = (32, 64, 128)
+    blocks: tuple = (0, 1, 1)
+    out_channels: int = 128
 
     @nn.compact
     def __call__(self, x):
         for i, (w, b) in enumerate(zip(self.widths, self.blocks)):
-            x = nn.Conv(w, (3, 3), strides=(2, 2), padding=1, name=f"down{i}")(x)
+            x = nn.Dense(w, name=f"patch{i}")(space_to_depth(x, 4 if i == 0 else 2))
             x = nn.relu(nn.GroupNorm(num_groups=min(8, w), name=f"gn{i}")(x))
             for j in range(b):
                 y = nn.Conv(w, (3, 3), padding=1, name=f"res{i}_{j}")(x)

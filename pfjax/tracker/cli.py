@@ -52,7 +52,7 @@ def _checkpoint_config_name(path: Path):
 
 
 def resolve_model(args):
-    """-> (cfg, params, description) or raises SystemExit(2) with a message."""
+    """-> (cfg, params, description), or None (message printed) when there is no model."""
     import jax
 
     from pfjax import models
@@ -63,7 +63,7 @@ def resolve_model(args):
         if not (SHIPPED / "params").exists():
             print(f"pfjax track: no shipped model (looked for {SHIPPED}/params and config.json); "
                   "pass --checkpoint WORKDIR, or --config NAME --init random", file=sys.stderr)
-            raise SystemExit(2)
+            return None
         args.checkpoint = str(SHIPPED)
     if args.checkpoint is not None:
         path = Path(args.checkpoint)
@@ -141,7 +141,10 @@ def run(args) -> int:
     from pfjax.classes import CAMERAS
     from pfjax.data import LoaderConfig, load_scenes
 
-    cfg, params, what = resolve_model(args)
+    model = resolve_model(args)
+    if model is None:
+        return 2
+    cfg, params, what = model
     print(f"pfjax track: {what}", file=sys.stderr)
     loader_cfg = LoaderConfig(final_size=tuple(cfg.model.image_size), cameras=CAMERAS[: cfg.model.num_cameras])
     scenes = load_scenes(args.dataroot, args.version, args.split, loader_cfg, progress=not args.no_progress)

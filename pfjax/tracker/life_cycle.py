@@ -4,7 +4,8 @@
 * ``write_tracks``: slot k takes the outputs of query ``source[k]`` (commit / birth), or keeps
   its content (``extend[k]``: track extension), or becomes empty. Whole-tree ``where``.
 * ``life_cycle``: the inference policy: commit confident tracks, extend low-score ones along
-  their forecast for < ``max_age`` frames, kill at ``max_age`` and on a non-tracking class,
+  their forecast for < ``max_age`` frames, kill at ``max_age``, on a non-tracking class and
+  (``drop_outside``) when propagated out of ``pc_range``,
   birth confident fresh queries into free slots (highest score first; ``overflow`` flag).
 * ``emit``: the fixed-shape per-frame output (INTERFACES.md "Tracker outputs").
 """
@@ -103,6 +104,11 @@ def life_cycle(cfg, state: TrackerState, outputs):
     low = state.live & ~confident
     misses = state.misses + 1
     dies = low & (misses >= t.max_age)
+    if t.drop_outside:  # propagated out of pc_range in x or y: gone, whatever its score
+        outside = jnp.any((state.ref[:, :2] < 0.0) | (state.ref[:, :2] > 1.0), axis=-1) & state.live
+        confident, low, dies = confident & ~outside, low & ~outside, dies & ~outside
+    else:
+        outside = jnp.zeros_like(dies)
     keep_low = low & ~dies
     extend = keep_low if t.extension else jnp.zeros_like(keep_low)
     commit_low = jnp.zeros_like(keep_low) if t.extension else keep_low  # no extension: take noisy outputs
@@ -118,7 +124,7 @@ def life_cycle(cfg, state: TrackerState, outputs):
     new_state = new_state.replace(
         misses=jnp.where(commit_low, misses, new_state.misses),
         overflow=state.overflow | overflow)
-    aux = dict(births=jnp.sum(birth_src >= 0), deaths=jnp.sum(dies | (confident & ~tracking_trk)),
+    aux = dict(births=jnp.sum(birth_src >= 0), deaths=jnp.sum(dies | outside | (confident & ~tracking_trk)),
                extended=jnp.sum(extend), overflow=overflow)
     return new_state, aux
 

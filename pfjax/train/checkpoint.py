@@ -64,8 +64,13 @@ class Checkpoints:
         """-> TrainState with the structure/shardings of ``abstract_state`` (from eval_shape)."""
         step = self.latest_step() if step is None else step
         items = _state_items(abstract_state)
-        out = self.manager.restore(step, args=ocp.args.Composite(
-            params=ocp.args.StandardRestore(items["params"]), train=ocp.args.StandardRestore(items["train"])))
+        try:
+            out = self.manager.restore(step, args=ocp.args.Composite(
+                params=ocp.args.StandardRestore(items["params"]), train=ocp.args.StandardRestore(items["train"])))
+        except ValueError as e:  # structure / shape mismatch: another model or optimiser config
+            first = str(e).split(".")[0][:200]
+            raise DatasetError(f"checkpoint {step} does not match this config's model/optimiser ({first}); "
+                               f"use a fresh --workdir", file=str(self.directory)) from None
         t = out["train"]
         return abstract_state.replace(params=out["params"], step=t["step"], opt_state=t["opt_state"], rng=t["rng"])
 
