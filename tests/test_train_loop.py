@@ -114,18 +114,42 @@ def test_sigkill_mid_training_resumes(env, tiny_world, reference, tmp_path):
     _assert_params_close(_params(tmp_path)[1], _params(reference)[1])
 
 
-def test_four_device_step_equals_one_device(env, tiny_world, reference, tmp_path):
-    """The same global batches (B=4): 2 steps sharded over 4 host devices == the reference's
-    first 2 steps on 1 device."""
-    root, _ = tiny_world
+SHARDED = """
+import jax, numpy as np, optax
+import train_synthetic as syn
+from pfjax.configs import get_config
+from pfjax.train import loop, step as S
+assert jax.device_count() == 4, jax.devices()
+S._model()
+cfg = get_config("tiny_f3")
+sampler = loop.make_sampler(cfg, [syn.scene(0), syn.scene(1)])
+batch = sampler.batch(0, batch_size=4, seed=0)
+tx = optax.sgd(1.0)                      # params_after - params_before = -gradient
+state0 = jax.device_get(jax.jit(lambda r: S.init_train_state(cfg, r, tx))(jax.random.key(0)))
+out = {}
+for n in (1, 4):
+    mesh = S.make_mesh(jax.devices()[:n])
+    fn = S.make_train_step(cfg, tx, mesh=mesh)
+    state, m = fn(S.put_replicated(state0, mesh), S.put_batch(batch, mesh))
+    if n == 4:
+        assert len(state.params["det_ref"].sharding.device_set) == 4
+    out[n] = (jax.device_get(state.params), jax.device_get(m))
+(p1, m1), (p4, m4) = out[1], out[4]
+np.testing.assert_allclose(m4["loss"], m1["loss"], rtol=1e-5)
+np.testing.assert_allclose(m4["grad_norm"], m1["grad_norm"], rtol=1e-4)
+for a, b in zip(jax.tree.leaves(p4), jax.tree.leaves(p1)):
+    np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5 * max(1.0, float(m1["grad_norm"])))
+print("OK", float(m1["loss"]), float(m4["loss"]))
+"""
+
+
+def test_four_device_step_equals_one_device(env, tmp_path):
+    """One training step on the same global batch (B=4): sharded over 4 host devices (batch
+    axis on the mesh, gradients averaged by jit) == on 1 device. SGD(lr=1), so the parameter
+    change is the gradient itself (Adam's first step, g/|g|, would amplify float noise)."""
     env4 = dict(env, XLA_FLAGS=(env.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=4").strip())
-    code = ("import jax,sys; assert jax.device_count()==4, jax.devices(); from pfjax.cli import main; "
-            "sys.exit(main(sys.argv[1:]))")
-    args = ["train", "--config", CONFIG, "--dataroot", str(root), "--steps", "2", "--no-progress",
-            "--workdir", str(tmp_path)]
-    p = subprocess.run([sys.executable, "-c", code] + args, env=env4, capture_output=True, text=True, timeout=600)
-    assert p.returncode == 0, p.stderr[-3000:]
-    _assert_params_close(_params(tmp_path)[1], _params(reference, step=2)[1], rtol=1e-4, atol=1e-5)
+    p = subprocess.run([sys.executable, "-c", SHARDED], env=env4, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0 and "OK" in p.stdout, p.stderr[-3000:]
 
 
 def test_learning_tiny_model_overfits_synthetic_clips(env, tmp_path):
