@@ -13,30 +13,29 @@ from pfjax.errors import DatasetError
 
 # name -> (module, one-line help)
 COMMANDS = {
-    "demo": ("pfjax.demo", "generate a small synthetic world, track it with the shipped model, evaluate, and draw it"),
+    "demo": ("pfjax.demo", "generate a small synthetic world and summarise it (tracking joins once a model ships)"),
     "world": ("pfjax.world.cli", "write the synthetic nuScenes-format world (tables + camera JPEGs)"),
     "data": ("pfjax.data.cli", "inspect a nuScenes-format dataset ('pfjax data check')"),
     "track": ("pfjax.tracker.cli", "run the tracker over a split and write a nuScenes tracking submission"),
     "train": ("pfjax.train.cli", "train PF-Track (stage f1 detector, then f3 tracker)"),
     "eval": ("pfjax.eval.cli", "nuScenes tracking / detection / forecasting metrics of a results file"),
     "bench": ("pfjax.bench", "measure tracker throughput, compile time, memory and FLOPs"),
-    "viz": ("pfjax.viz", "draw camera views and a bird's-eye view of a results file"),
 }
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser; only ``command``'s module is imported (the others are listed by name), so
+    ``pfjax --help`` and light commands do not pay for importing JAX."""
     parser = argparse.ArgumentParser(
         prog="pfjax",
         description="PF-Track in JAX: end-to-end multi-camera 3-D multi-object tracking on nuScenes-format data.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module_name, help_text) in COMMANDS.items():
-        try:
-            module = importlib.import_module(module_name)
-        except ModuleNotFoundError as e:
-            if e.name and e.name.startswith("pfjax"):
-                continue  # command not built yet
-            raise
+        if name != command:
+            sub.add_parser(name, help=help_text, add_help=False)
+            continue
+        module = importlib.import_module(module_name)
         p = sub.add_parser(name, help=help_text, description=(module.__doc__ or help_text).strip(),
                            formatter_class=argparse.RawDescriptionHelpFormatter)
         module.add_arguments(p)
@@ -45,7 +44,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    command = next((a for a in argv if not a.startswith("-")), None)
+    parser = build_parser(command if command in COMMANDS else None)
     args = parser.parse_args(argv)
     if getattr(args, "_run", None) is None:
         parser.print_help()
