@@ -21,7 +21,8 @@ def tiny_world(tmp_path_factory):
     return root, "v1.0-trainval"
 
 
-# (models/tracker) XLA:CPU compiles ~3x faster at backend optimisation level 0; test shapes are
-# tiny, so compile time dominates the suite. Set PFJAX_TEST_FULL_OPT=1 to keep XLA's default.
-if not os.environ.get("PFJAX_TEST_FULL_OPT") and "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0").strip()
+# (models/tracker) pfjax's own jits (models.init, tracker step/scan/vmap) compile ~2x faster at
+# XLA backend optimisation level 0 and test shapes are tiny, so compile time dominates those
+# tests. Scoped to pfjax.models/pfjax.tracker jits (per-jit compiler_options), not XLA_FLAGS,
+# so other packages' jits keep XLA's default. PFJAX_XLA_OPT_LEVEL= (empty) disables it.
+os.environ.setdefault("PFJAX_XLA_OPT_LEVEL", "0")

@@ -104,7 +104,9 @@ def _lively(cfg, fraction, gain=8.0):
 
 @functools.lru_cache(maxsize=None)
 def jitted_forward(cfg):
-    return jax.jit(lambda p, s, f: models.frame_forward(p, cfg, s, f, train=False))
+    from pfjax.models.pftrack import compiler_options
+    return jax.jit(lambda p, s, f: models.frame_forward(p, cfg, s, f, train=False),
+                   compiler_options=compiler_options())
 
 
 @functools.lru_cache(maxsize=None)

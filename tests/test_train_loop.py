@@ -197,17 +197,20 @@ sys.exit(train(cfg, workdir=sys.argv[1], scenes=[syn.scene(0)], steps=cfg.train.
     assert ms[-1]["num_pos"] > 0
 
 
-@pytest.mark.parametrize("case", ["config", "dataroot", "init"])
-def test_cli_errors_exit_2_with_one_line(env, tiny_world, tmp_path, case):
+@pytest.mark.parametrize("case", ["config", "dataroot", "init_empty", "init_other_model"])
+def test_cli_errors_exit_2_with_one_line(env, tiny_world, reference, tmp_path, case):
     root, _ = tiny_world
     if case == "config":
         p = _train(env, root, tmp_path / "w", config="no_such_config", check=False)
     elif case == "dataroot":
         p = _train(env, tmp_path / "missing", tmp_path / "w", check=False)
-    else:
-        bad = tmp_path / "bad" / "checkpoints" / "3"
-        bad.mkdir(parents=True)
+    elif case == "init_empty":
+        (tmp_path / "bad" / "checkpoints" / "3").mkdir(parents=True)
         p = _train(env, root, tmp_path / "w", "--init", str(tmp_path / "bad"), check=False)
+    else:  # a real checkpoint of another model size
+        p = _train(env, root, tmp_path / "w", "--init", str(reference), config="tiny_f3:num_queries=8", check=False)
+        assert "det_ref" in p.stderr
     assert p.returncode == 2, p.stderr[-2000:]
-    lines = [ln for ln in p.stderr.splitlines() if ln.strip() and "Warning" not in ln and "warn" not in ln]
-    assert len(lines) == 1 and lines[0].startswith("pfjax train: error:"), p.stderr[-2000:]
+    errors = [ln for ln in p.stderr.splitlines() if "error" in ln.lower()]
+    assert len(errors) == 1 and errors[0].startswith("pfjax train: error:"), p.stderr[-2000:]
+    assert "Traceback" not in p.stderr

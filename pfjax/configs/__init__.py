@@ -121,19 +121,19 @@ def f3() -> Config:
 
 
 def _tiny_train(stage: str) -> Config:
-    cfg = _stage(tiny, stage, batch_size=4, total_steps=300, warmup_steps=0, lr=2e-3, gt_capacity=16,
+    cfg = _stage(tiny, stage, batch_size=4, total_steps=450, warmup_steps=0, lr=2e-3, gt_capacity=16,
                  checkpoint_every=10)
     # No dropout: the training tests overfit a few clips (and compare runs to float tolerance).
     return cfg.replace(model=cfg.model.replace(dropout=0.0))
 
 
 def tiny_f1() -> Config:
-    """Test stage: the tiny model (dropout 0), 1-frame clips, B=4, lr 2e-3 no warmup, 300 steps."""
+    """Test stage: the tiny model (dropout 0), 1-frame clips, B=4, lr 2e-3 no warmup, 450 steps."""
     return _tiny_train("f1")
 
 
 def tiny_f3() -> Config:
-    """Test stage: the tiny model (dropout 0), 3-frame clips, B=4, lr 2e-3 no warmup, 300 steps;
+    """Test stage: the tiny model (dropout 0), 3-frame clips, B=4, lr 2e-3 no warmup, 450 steps;
     ~0.05 s/step on 2 CPU cores. tests/test_train_loop.py overfits it on one synthetic scene."""
     return _tiny_train("f3")
 

@@ -146,7 +146,14 @@ def dummy_frame(cfg):
 def init(rng, cfg):
     """Model parameters for ``cfg`` (a ``Config``), jitted. Use ``jax.eval_shape(lambda r: init(r, cfg), rng)``
     for shapes without compute."""
+    if is_traced(rng):   # inside someone's jit / eval_shape: a nested jit may not set compile options
+        return _init_body(rng, cfg)
     return _init(rng, cfg)
+
+
+def is_traced(*trees):
+    """True when any leaf is a tracer (we are inside jit / vmap / eval_shape)."""
+    return any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(trees))
 
 
 def fast_key(rng):
@@ -160,12 +167,22 @@ def fast_key(rng):
     return jax.random.wrap_key_data(d, impl="rbg")
 
 
-@functools.partial(jax.jit, static_argnums=1)
-def _init(rng, cfg):
+def compiler_options():
+    """XLA compile options for pfjax's own jits: ``PFJAX_XLA_OPT_LEVEL=0`` (set by the test
+    suite) compiles ~2x faster and runs ~2x slower; unset = XLA's default."""
+    import os
+    level = os.environ.get("PFJAX_XLA_OPT_LEVEL")
+    return None if level in (None, "") else {"xla_backend_optimization_level": int(level)}
+
+
+def _init_body(rng, cfg):
     frame = dummy_frame(cfg)
     variables = PFTrack(cfg.model).init({"params": fast_key(rng)}, frame["images"], frame["lidar2img"],
                                         *dummy_track_inputs(cfg), train=False)
     return variables["params"]
+
+
+_init = jax.jit(_init_body, static_argnums=1, compiler_options=compiler_options())
 
 
 def apply_model(params, cfg, frame, track_feat, track_ref, track_queue, track_queue_mask,

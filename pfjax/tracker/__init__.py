@@ -35,6 +35,13 @@ clip's first frame or pass identity prev2cur), ``out, aux = frame_forward(..., t
 rng=fold_in(rng, t))``, match, then ``state = write_tracks(state, out, source, new_track=...)``
 with ``source[k] = M + k`` for a kept track, ``m < M`` for a newly matched fresh query, -1 else.
 Gradients flow through ``state.feat`` and ``state.ref``; motion and queue are detached.
+
+Life-cycle decisions pfjax adds (config switches in ``cfg.tracker``): ``drop_outside`` kills a
+track propagated out of ``pc_range`` (its slot would otherwise leak); ``ego_rotate`` rotates
+yaw, velocity and the stored forecast with the ego motion; without ``extension`` a low-score
+track takes its noisy outputs and still dies after ``max_age`` misses. ``state.overflow`` is
+sticky: check it on the host after a scene. ``PFJAX_XLA_OPT_LEVEL`` (env, read at import)
+sets XLA's backend optimisation level of these jits (the tests use 0: faster compiles).
 """
 from pfjax.tracker.life_cycle import allocate_births, emit, life_cycle, write_tracks
 from pfjax.tracker.propagation import ego_motion, forecast_step, propagate

@@ -4,10 +4,11 @@
     pfjax track --checkpoint WORKDIR --config cpu_default --dataroot D --version V --split val --out r.json
     pfjax track --config tiny --init random --dataroot D --version V --split val --out r.json
 
-Without --checkpoint it uses the shipped model (pfjax/assets/model/: params + config.json);
-when none is shipped it says so and exits 2. Each scene starts from an empty tracker state
-(ids reset per scene; exported ids are made unique across scenes). The result holds exactly
-the split's sample tokens, boxes in global coordinates.
+Without --checkpoint it uses the shipped model (pfjax/assets/model/: an orbax params item or
+checkpoint directory, and config.json naming its config); when none is shipped it says so
+and exits 2. Each scene starts from an empty tracker state (ids restart per scene; the
+devkit evaluates scene by scene). The result holds exactly the split's sample tokens, boxes
+in global coordinates (pfjax.eval.export.tracking_submission).
 """
 from __future__ import annotations
 
@@ -60,8 +61,8 @@ def resolve_model(args):
     from pfjax.errors import DatasetError
 
     if args.checkpoint is None and args.init is None:
-        if not (SHIPPED / "params").exists():
-            print(f"pfjax track: no shipped model (looked for {SHIPPED}/params and config.json); "
+        if not (SHIPPED.is_dir() and any(p.name != ".gitkeep" for p in SHIPPED.iterdir())):
+            print(f"pfjax track: no shipped model (nothing in {SHIPPED}); "
                   "pass --checkpoint WORKDIR, or --config NAME --init random", file=sys.stderr)
             return None
         args.checkpoint = str(SHIPPED)
@@ -98,43 +99,6 @@ def run_scene(params, cfg, frames, mode="scan", bucket=8):
     return {k: np.asarray(v)[:T] for k, v in jax.device_get(out).items()}, bool(state.overflow)
 
 
-def local_tracking_submission(scenes, outputs_per_scene):
-    """Minimal stand-in for ``pfjax.eval.export.tracking_submission`` (used only while that
-    module is missing): LiDAR-frame box codes -> global nuScenes tracking boxes."""
-    import numpy as np
-
-    from pfjax import geometry
-    from pfjax.classes import DETECTION_CLASSES, TRACKING_CLASSES
-
-    results = {}
-    for si, (scene, out) in enumerate(zip(scenes, outputs_per_scene)):
-        for t, token in enumerate(scene.sample_tokens):
-            boxes = []
-            valid = np.asarray(out["valid"][t])
-            if valid.any():
-                code = np.asarray(out["boxes"][t][valid], np.float64)
-                d = geometry.decode_boxes(code)
-                l2g = np.asarray(scene.l2g[t], np.float64)
-                centre = geometry.transform_points(l2g, d["center"])
-                yaw_g = d["yaw"] + np.arctan2(l2g[1, 0], l2g[0, 0])
-                vel = np.concatenate([d["velocity"], np.zeros((len(code), 1))], -1)
-                vel_g = geometry.rotate_vectors(l2g, vel)[:, :2]
-                for j in range(len(code)):
-                    name = DETECTION_CLASSES[int(out["labels"][t][valid][j])]
-                    if name not in TRACKING_CLASSES:
-                        continue
-                    boxes.append(dict(
-                        sample_token=token, translation=[float(x) for x in centre[j]],
-                        size=[float(x) for x in d["size_wlh"][j]],
-                        rotation=[float(x) for x in geometry.yaw_to_quaternion(yaw_g[j])],
-                        velocity=[float(x) for x in vel_g[j]],
-                        tracking_id=f"{si}_{int(out['ids'][t][valid][j])}",
-                        tracking_name=name, tracking_score=float(out["scores"][t][valid][j])))
-            results[token] = boxes
-    meta = dict(use_camera=True, use_lidar=False, use_radar=False, use_map=False, use_external=False)
-    return dict(meta=meta, results=results)
-
-
 def run(args) -> int:
     import jax  # noqa: F401  (heavy imports here, not at module import)
 
@@ -157,12 +121,8 @@ def run(args) -> int:
         outputs.append(out)
         overflow += int(over)
         frames_total += scene.num_frames
-    try:
-        from pfjax.eval.export import tracking_submission
-    except ImportError:
-        # NOTE(lead): pfjax.eval.export is not written yet; swap in tracking_submission when it lands.
-        print("pfjax track: pfjax.eval.export missing; using the local conversion", file=sys.stderr)
-        tracking_submission = local_tracking_submission
+    from pfjax.eval.export import tracking_submission
+
     sub = tracking_submission(scenes, outputs)
     out_path = Path(args.out)
     out_path.parent.mkdir(parents=True, exist_ok=True)

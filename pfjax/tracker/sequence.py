@@ -15,7 +15,7 @@ import functools
 import jax
 import jax.numpy as jnp
 
-from pfjax.models.pftrack import frame_forward
+from pfjax.models.pftrack import compiler_options, frame_forward, is_traced
 from pfjax.tracker.life_cycle import emit, life_cycle
 from pfjax.tracker.propagation import propagate
 from pfjax.tracker.state import TrackerState, init_state
@@ -49,7 +49,7 @@ def _scan(params, cfg, frames, rng, state):
     return jax.lax.scan(body, state, frames)
 
 
-@functools.partial(jax.jit, static_argnums=1)
+@functools.partial(jax.jit, static_argnums=1, compiler_options=compiler_options())
 def _track_sequence(params, cfg, frames, rng, state):
     return _scan(params, cfg, frames, rng, state)
 
@@ -59,10 +59,12 @@ def track_sequence(params, cfg, frames, rng=None, state=None):
 
     Pass ``state`` to continue a scene in chunks (flat memory over any length)."""
     rng = jax.random.PRNGKey(0) if rng is None else rng
+    if is_traced(params, frames, rng, state):   # already inside a jit: plain scan
+        return _scan(params, cfg, frames, rng, state)
     return _track_sequence(params, cfg, frames, rng, state)
 
 
-@functools.partial(jax.jit, static_argnums=1)
+@functools.partial(jax.jit, static_argnums=1, compiler_options=compiler_options())
 def _track_scenes(params, cfg, frames, rng):
     return jax.vmap(lambda f: _scan(params, cfg, f, rng, None))(frames)
 
@@ -70,10 +72,12 @@ def _track_scenes(params, cfg, frames, rng):
 def track_scenes(params, cfg, frames, rng=None):
     """S scenes of equal length: frames [S, T, ...] -> (states [S], outputs [S, T, K_out, ...])."""
     rng = jax.random.PRNGKey(0) if rng is None else rng
+    if is_traced(params, frames, rng):
+        return jax.vmap(lambda f: _scan(params, cfg, f, rng, None))(frames)
     return _track_scenes(params, cfg, frames, rng)
 
 
-jit_step = jax.jit(step, static_argnums=1)
+jit_step = jax.jit(step, static_argnums=1, compiler_options=compiler_options())
 
 
 def track_loop(params, cfg, frames, rng=None, state=None):

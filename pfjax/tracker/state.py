@@ -2,7 +2,9 @@
 
 K track slots of static capacity; a slot is a track iff ``live``. Empty or dead slots keep
 whatever they held (never read: ``frame_forward`` zeroes them and every attention masks
-them). Geometry is in the LiDAR frame of the last processed frame.
+them). Geometry is in the LiDAR frame of the last processed frame. The ego motion between
+frames comes with each frame as ``prev2cur = inv(l2g_t) @ l2g_{t-1}`` (made by the loader in
+float64), so the state needs no previous ``l2g``.
 """
 from __future__ import annotations
 
