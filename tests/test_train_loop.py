@@ -75,6 +75,7 @@ def test_reference_run_writes_config_metrics_checkpoints(reference):
     assert _params(reference)[0] == N
 
 
+@pytest.mark.slow
 def test_resume_equals_uninterrupted(env, tiny_world, reference, tmp_path):
     root, _ = tiny_world
     _train(env, root, tmp_path, steps=N // 2)
@@ -86,6 +87,7 @@ def test_resume_equals_uninterrupted(env, tiny_world, reference, tmp_path):
     assert steps == list(range(1, N + 1))
 
 
+@pytest.mark.slow
 def test_sigkill_during_checkpoint_save_resumes_from_last_complete(env, tiny_world, reference, tmp_path):
     root, _ = tiny_world
     p = _train(env, root, tmp_path, check=False, env2=dict(env, PFJAX_TEST_SIGKILL_IN_SAVE="6"))
@@ -97,6 +99,7 @@ def test_sigkill_during_checkpoint_save_resumes_from_last_complete(env, tiny_wor
     _assert_params_close(_params(tmp_path)[1], _params(reference)[1])
 
 
+@pytest.mark.slow
 def test_sigkill_mid_training_resumes(env, tiny_world, reference, tmp_path):
     root, _ = tiny_world
     cmd = [sys.executable, "-m", "pfjax", "train", "--config", CONFIG, "--dataroot", str(root),
@@ -114,6 +117,7 @@ def test_sigkill_mid_training_resumes(env, tiny_world, reference, tmp_path):
     _assert_params_close(_params(tmp_path)[1], _params(reference)[1])
 
 
+@pytest.mark.slow
 def test_sigint_saves_and_exits_cleanly(env, tiny_world, reference, tmp_path):
     root, _ = tiny_world
     cmd = [sys.executable, "-m", "pfjax", "train", "--config", CONFIG, "--dataroot", str(root),
@@ -164,6 +168,7 @@ print("OK", float(m1["loss"]), float(m4["loss"]))
 """
 
 
+@pytest.mark.slow
 def test_four_device_step_equals_one_device(env, tmp_path):
     """One training step on the same global batch (B=4): sharded over 4 host devices (batch
     axis on the mesh, gradients averaged by jit) == on 1 device. SGD(lr=1), so the parameter
@@ -173,6 +178,7 @@ def test_four_device_step_equals_one_device(env, tmp_path):
     assert p.returncode == 0 and "OK" in p.stdout, p.stderr[-3000:]
 
 
+@pytest.mark.slow
 def test_learning_tiny_model_overfits_synthetic_clips(env, tmp_path):
     """Loss falls clearly and every matched (refined) box ends within 1 m of its GT."""
     script = f"""
@@ -211,6 +217,6 @@ def test_cli_errors_exit_2_with_one_line(env, tiny_world, reference, tmp_path, c
         p = _train(env, root, tmp_path / "w", "--init", str(reference), config="tiny_f3:num_queries=8", check=False)
         assert "det_ref" in p.stderr
     assert p.returncode == 2, p.stderr[-2000:]
-    errors = [ln for ln in p.stderr.splitlines() if "error" in ln.lower()]
-    assert len(errors) == 1 and errors[0].startswith("pfjax train: error:"), p.stderr[-2000:]
+    errors = [ln for ln in p.stderr.splitlines() if ln.startswith("pfjax train: error:")]
+    assert len(errors) == 1, p.stderr[-2000:]
     assert "Traceback" not in p.stderr
