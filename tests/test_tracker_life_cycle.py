@@ -234,3 +234,32 @@ def test_track_propagated_out_of_range_dies():
     state, outs, aux = run_frame(cfg, state, make_outputs(tracks=[(slot, 0.9, (-51.0, 0.0, 0.0), (0.0, 0.0))]),
                                  dict(prev2cur=move, timestamp=np.float32(0.5)))
     assert not bool(np.asarray(state.live).any()) and int(aux["deaths"]) == 1
+
+
+def test_birth_needs_score_strictly_above_record_threshold_but_exact_threshold_is_confident():
+    """PFTRACK.md §5: a detection query is born at refined score > 0.4; §4: a live track is
+    extended only when its score is *below* 0.4 (0.4 itself is a confident frame)."""
+    thr = CFG.tracker.record_threshold
+    out = make_outputs(dets=[(0, thr, (5.0, 0.0, 0.0), (0.0, 0.0)), (1, 0.9, (9.0, 0.0, 0.0), (0.0, 0.0))])
+    assert float(out.scores[0]) == np.float32(thr)         # exactly at the threshold (float32)
+    state, _, aux = run_frame(CFG, tracker.init_state(CFG), out)
+    assert int(aux["births"]) == 1 and int(np.asarray(state.live).sum()) == 1
+    slot = int(np.flatnonzero(np.asarray(state.live))[0])
+    np.testing.assert_allclose(float(state.box[slot, 0]), 9.0, atol=1e-5)
+    state, _, _ = run_frame(CFG, state, make_outputs(tracks=[(slot, thr, (9.5, 0.0, 0.0), (0.0, 0.0))]))
+    assert bool(state.live[slot]) and not bool(state.extended[slot]) and int(state.misses[slot]) == 0
+    np.testing.assert_allclose(float(state.box[slot, 0]), 9.5, atol=1e-5)   # committed
+
+
+def test_no_extension_low_score_non_tracking_class_is_removed():
+    """PFTRACK.md §5: a track whose argmax class leaves the 7 tracking classes is removed, also
+    when (extension off) a low-score frame's noisy outputs are taken."""
+    cfg = tiny_cfg(extension=False)
+    state, _, _ = run_frame(cfg, tracker.init_state(cfg), make_outputs(cfg, dets=[(0, 0.9, (5.0, 5.0, 0.0), (0.0, 0.0))]))
+    slot = int(np.flatnonzero(np.asarray(state.live))[0])
+    # low score, tracking class: kept (noisy outputs taken)
+    state, _, _ = run_frame(cfg, state, make_outputs(cfg, tracks=[(slot, 0.3, (6.0, 5.0, 0.0), (0.0, 0.0), 0)]))
+    assert bool(state.live[slot]) and int(state.misses[slot]) == 1
+    # low score, argmax barrier (class 5): removed
+    state, _, aux = run_frame(cfg, state, make_outputs(cfg, tracks=[(slot, 0.3, (6.0, 5.0, 0.0), (0.0, 0.0), 5)]))
+    assert not bool(np.asarray(state.live).any()) and int(aux["deaths"]) == 1

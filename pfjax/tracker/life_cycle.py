@@ -111,12 +111,13 @@ def life_cycle(cfg, state: TrackerState, outputs):
         outside = jnp.zeros_like(dies)
     keep_low = low & ~dies
     extend = keep_low if t.extension else jnp.zeros_like(keep_low)
-    commit_low = jnp.zeros_like(keep_low) if t.extension else keep_low  # no extension: take noisy outputs
+    # no extension: take the noisy outputs (a non-tracking argmax class removes the track, §5)
+    commit_low = jnp.zeros_like(keep_low) if t.extension else keep_low & tracking_trk
     committed = (confident & tracking_trk) | commit_low
     source = jnp.where(committed, M + jnp.arange(K), -1)
     # Births into slots that are free after this frame's commits/extensions.
     free = ~(committed | extend)
-    candidate = (scores[:M] >= t.record_threshold) & tracking[:M]
+    candidate = (scores[:M] > t.record_threshold) & tracking[:M]   # birth: score > 0.4 (PFTRACK.md §5)
     birth_src, overflow = allocate_births(candidate, scores[:M], free)
     source = jnp.where(birth_src >= 0, birth_src, source)
     new_state = write_tracks(state, outputs, source, new_track=birth_src >= 0, extend=extend)
@@ -124,7 +125,8 @@ def life_cycle(cfg, state: TrackerState, outputs):
     new_state = new_state.replace(
         misses=jnp.where(commit_low, misses, new_state.misses),
         overflow=state.overflow | overflow)
-    aux = dict(births=jnp.sum(birth_src >= 0), deaths=jnp.sum(dies | outside | (confident & ~tracking_trk)),
+    removed = (confident | (keep_low & ~extend)) & ~tracking_trk   # non-tracking class
+    aux = dict(births=jnp.sum(birth_src >= 0), deaths=jnp.sum(dies | outside | removed),
                extended=jnp.sum(extend), overflow=overflow)
     return new_state, aux
 
