@@ -178,21 +178,40 @@ def test_four_device_step_equals_one_device(env, tmp_path):
     assert p.returncode == 0 and "OK" in p.stdout, p.stderr[-3000:]
 
 
-@pytest.mark.slow
-def test_learning_tiny_model_overfits_synthetic_clips(env, tmp_path):
-    """Loss falls clearly and every matched (refined) box ends within 1 m of its GT."""
+@pytest.fixture(scope="module")
+def learned(env, tmp_path_factory):
+    """One subprocess for two tests: the tiny model trained to cfg.train.total_steps on one
+    synthetic scene (final checkpoint only), then that run resumed for 2 more steps on clips
+    whose camera matrices are NaN, so the loss turns NaN at the first resumed step."""
+    workdir = tmp_path_factory.mktemp("learn")
     script = f"""
 import json, sys
+import numpy as np
 import train_synthetic as syn
 from pfjax.configs import get_config
 from pfjax.train.loop import train
 cfg = get_config("{CONFIG}")
 cfg = cfg.replace(train=cfg.train.replace(checkpoint_every=10**6))
-sys.exit(train(cfg, workdir=sys.argv[1], scenes=[syn.scene(0)], steps=cfg.train.total_steps, progress=False))
+total = cfg.train.total_steps
+learn = train(cfg, workdir=sys.argv[1], scenes=[syn.scene(0)], steps=total, progress=False)
+bad = syn.scene(0)
+bad.lidar2img[:] = np.nan          # (NaN GT alone is neutralised by the matcher)
+nan = train(cfg, workdir=sys.argv[1], scenes=[bad], steps=total + 2, progress=False)
+print("EXIT", json.dumps(dict(learn=learn, nan=nan, total=total)))
 """
-    p = subprocess.run([sys.executable, "-c", script, str(tmp_path)], env=env, capture_output=True, text=True, timeout=600)
+    p = subprocess.run([sys.executable, "-c", script, str(workdir)], env=env, capture_output=True, text=True, timeout=900)
     assert p.returncode == 0, p.stderr[-3000:]
-    ms = [json.loads(ln) for ln in (tmp_path / "metrics.jsonl").read_text().splitlines()]
+    codes = json.loads(p.stdout.split("EXIT ")[1])
+    return workdir, codes, p.stdout + p.stderr
+
+
+@pytest.mark.slow
+def test_learning_tiny_model_overfits_synthetic_clips(learned):
+    """Loss falls clearly and every matched (refined) box ends within 1 m of its GT."""
+    workdir, codes, _ = learned
+    assert codes["learn"] == 0
+    ms = [json.loads(ln) for ln in (workdir / "metrics.jsonl").read_text().splitlines()]
+    ms = [m for m in ms if m["step"] <= codes["total"]]
     first = np.mean([m["loss"] for m in ms[:5]])
     last = np.mean([m["loss"] for m in ms[-5:]])
     assert last < 0.3 * first, (first, last)
@@ -201,6 +220,23 @@ sys.exit(train(cfg, workdir=sys.argv[1], scenes=[syn.scene(0)], steps=cfg.train.
     assert min(m["centre_err_max"] for m in ms[-10:]) < 1.0, [m["centre_err_max"] for m in ms[-10:]]
     assert np.mean([m["centre_err"] for m in ms[-10:]]) < 0.5
     assert ms[-1]["num_pos"] > 0
+
+
+@pytest.mark.slow
+def test_non_finite_loss_stops_naming_step_and_term_keeping_last_good_checkpoint(learned):
+    workdir, codes, out = learned
+    total = codes["total"]
+    assert codes["nan"] == 1
+    msg = [ln for ln in out.splitlines() if "non-finite loss" in ln]
+    assert len(msg) == 1, out[-3000:]
+    assert f"at step {total + 1}:" in msg[0] and f"last good checkpoint: step {total}" in msg[0], msg
+    from pfjax.train.step import LOSS_TERMS
+    term = msg[0].split(f"at step {total + 1}: ")[1].split(" = ")[0]
+    assert term in LOSS_TERMS or term == "loss", term
+    ck = workdir / "checkpoints"
+    assert sorted(int(d.name) for d in ck.iterdir() if d.name.isdigit()) == [total]
+    steps = [json.loads(ln)["step"] for ln in (workdir / "metrics.jsonl").read_text().splitlines()]
+    assert steps[-1] == total
 
 
 @pytest.mark.parametrize("case", ["config", "dataroot", "init_empty", "init_other_model"])
@@ -220,3 +256,4 @@ def test_cli_errors_exit_2_with_one_line(env, tiny_world, reference, tmp_path, c
     errors = [ln for ln in p.stderr.splitlines() if ln.startswith("pfjax train: error:")]
     assert len(errors) == 1, p.stderr[-2000:]
     assert "Traceback" not in p.stderr
+
