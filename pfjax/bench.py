@@ -38,6 +38,28 @@ def argparse_suppress():
     return argparse.SUPPRESS
 
 
+def camera_rig(cfg):
+    """[N, 4, 4] float32 lidar2img of cfg's N cameras spread in yaw around the ego, looking
+    outward from 1.6 m, focal = half the image width (synthetic frames for benchmarks/tests)."""
+    import numpy as np
+
+    m = cfg.model
+    w, h = m.image_size
+    out = []
+    for i in range(m.num_cameras):
+        yaw = 2 * np.pi * i / m.num_cameras
+        # camera axes: x right, y down, z forward (= LiDAR direction yaw); rows = lidar -> cam
+        r = np.stack([[np.sin(yaw), -np.cos(yaw), 0.0], [0.0, 0.0, -1.0], [np.cos(yaw), np.sin(yaw), 0.0]])
+        e = np.eye(4)
+        e[:3, :3] = r
+        e[:3, 3] = -r @ np.array([0.0, 0.0, 1.6])
+        k = np.eye(4)
+        k[0, 0] = k[1, 1] = w / 2
+        k[0, 2], k[1, 2] = w / 2, h / 2
+        out.append(k @ e)
+    return np.asarray(out, np.float32)
+
+
 def synthetic_frames(cfg, T, seed=0):
     import numpy as np
 
@@ -46,23 +68,13 @@ def synthetic_frames(cfg, T, seed=0):
     rng = np.random.default_rng(seed)
     m = cfg.model
     w, h = m.image_size
-    cams = []
-    for i in range(m.num_cameras):
-        yaw = 2 * np.pi * i / m.num_cameras
-        r = np.stack([[np.sin(yaw), -np.cos(yaw), 0.0], [0.0, 0.0, -1.0], [np.cos(yaw), np.sin(yaw), 0.0]])
-        e = np.eye(4)
-        e[:3, :3] = r
-        e[:3, 3] = -r @ np.array([0.0, 0.0, 1.6])
-        k = np.eye(4)
-        k[0, 0] = k[1, 1] = w / 2
-        k[0, 2], k[1, 2] = w / 2, h / 2
-        cams.append(k @ e)
+    cams = camera_rig(cfg)
     step = geometry.invert_transform(geometry.make_transform(np.array([2.0, 0.0, 0.0]),
                                                              geometry.yaw_to_quaternion(0.02)))
     prev2cur = np.repeat(step[None], T, 0).astype(np.float32)
     prev2cur[0] = np.eye(4)
     return dict(images=rng.integers(0, 256, (T, m.num_cameras, h, w, 3), dtype=np.uint8),
-                lidar2img=np.repeat(np.asarray(cams, np.float32)[None], T, 0),
+                lidar2img=np.repeat(cams[None], T, 0),
                 prev2cur=prev2cur, timestamp=(np.arange(T) * 0.5).astype(np.float32))
 
 

@@ -7,7 +7,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from pfjax import geometry, models, tracker
+from pfjax import bench, geometry, models, tracker
 from pfjax.configs import get_config
 
 
@@ -20,26 +20,7 @@ def tiny_cfg(**kw):
     return cfg
 
 
-def camera_rig(cfg):
-    """[N, 4, 4] lidar2img of N cameras spread in yaw around the ego, looking outward."""
-    m = cfg.model
-    w, h = m.image_size
-    out = []
-    for i in range(m.num_cameras):
-        yaw = 2 * np.pi * i / m.num_cameras
-        # camera axes: x right, y down, z forward (= LiDAR direction yaw)
-        fwd = np.array([np.cos(yaw), np.sin(yaw), 0.0])
-        right = np.array([np.sin(yaw), -np.cos(yaw), 0.0])
-        down = np.array([0.0, 0.0, -1.0])
-        r = np.stack([right, down, fwd])                # lidar -> cam rotation
-        e = np.eye(4)
-        e[:3, :3] = r
-        e[:3, 3] = -r @ np.array([0.0, 0.0, 1.6])
-        k = np.eye(4)
-        k[0, 0] = k[1, 1] = w / 2
-        k[0, 2], k[1, 2] = w / 2, h / 2
-        out.append(k @ e)
-    return np.asarray(out, np.float32)
+camera_rig = bench.camera_rig  # one synthetic rig for benchmarks and tests
 
 
 def random_frames(cfg, T, seed=0, ego_speed=1.0):
