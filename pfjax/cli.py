@@ -20,6 +20,7 @@ COMMANDS = {
     "train": ("pfjax.train.cli", "train PF-Track (stage f1 detector, then f3 tracker)"),
     "eval": ("pfjax.eval.cli", "nuScenes tracking / detection / forecasting metrics of a results file"),
     "bench": ("pfjax.bench", "measure tracker throughput, compile time, memory and FLOPs"),
+    "viz": ("pfjax.viz.cli", "draw camera views and a bird's-eye view of a results file (mp4 + png)"),
 }
 
 

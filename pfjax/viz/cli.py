@@ -1,0 +1,77 @@
+"""Draw a results file: the six cameras with projected 3-D boxes and a bird's-eye view.
+
+    pfjax viz --dataroot D --version V --results R.json --scene scene-0001 --out DIR
+
+writes DIR/SCENE.mp4 (per frame: the cameras in the nuScenes 2 x 3 layout, FRONT_LEFT FRONT
+FRONT_RIGHT over BACK_LEFT BACK BACK_RIGHT, and a bird's-eye view with the ego at the centre,
+GT boxes grey, result boxes, past trajectories and, where boxes carry a "forecast" list of
+global [x, y] points, dotted forecasts) and DIR/SCENE.png (a summary: bird's-eye snapshots, a
+track timeline, per-class metric bars with --metrics). Tracking results are coloured by
+tracking_id (one stable colour per id), detection results by class. Results are in global
+coordinates and must cover every sample of the scene; an unknown scene or missing samples stop
+with a one-line error and exit 2.
+"""
+from __future__ import annotations
+
+
+def add_arguments(parser):
+    parser.add_argument("--dataroot", required=True, help="nuScenes-format dataset root")
+    parser.add_argument("--version", default="v1.0-trainval", help="table folder, e.g. v1.0-trainval")
+    parser.add_argument("--results", required=True, help="results JSON (tracking or detection, global frame)")
+    parser.add_argument("--scene", required=True, help="scene name, e.g. scene-0103")
+    parser.add_argument("--out", required=True, help="output folder for SCENE.mp4 and SCENE.png")
+    parser.add_argument("--split", default="all", help="look the scene up in this split only (default: all scenes)")
+    parser.add_argument("--fps", type=float, default=2.0, help="video frames per second (default 2, the keyframe rate)")
+    parser.add_argument("--max-frames", type=int, default=None, help="draw only the first N keyframes")
+    parser.add_argument("--tile-width", type=int, default=480, help="width of each camera tile in pixels (default 480)")
+    parser.add_argument("--range", type=float, default=55.0, dest="range_m", help="bird's-eye half-width in metres")
+    parser.add_argument("--min-score", type=float, default=0.0, help="hide boxes scored below this")
+    parser.add_argument("--metrics", default=None, help="metrics_summary.json (pfjax eval --out) for the summary's bars")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def load_scene_by_name(dataroot, version, name, split="all", tile_width=480):
+    """The named scene as a SceneData, camera images at ``tile_width`` wide (uncropped); DatasetError if absent."""
+    from pfjax.data.loader import LoaderConfig, load_scene, split_scene_names
+    from pfjax.data.tables import Tables
+    from pfjax.errors import DatasetError
+
+    tables = Tables(dataroot, version)
+    names = split_scene_names(tables, split)
+    if name not in names:
+        shown = ", ".join(names[:5]) + (", ..." if len(names) > 5 else "")
+        raise DatasetError(f"no scene named {name!r} in split {split!r} ({len(names)} scenes: {shown})",
+                           file=tables.file("scene"), field="name", value=name)
+    scene = tables.scenes_by_name()[name]
+    sd = next((r for r in tables.tables["sample_data"].values()
+               if r.get("is_key_frame") and "CAM_" in str(r.get("filename", "")) and r.get("width")), None)
+    w, h = (int(sd["width"]), int(sd["height"])) if sd else (1600, 900)
+    tw = min(int(tile_width), w)
+    s = tw / w
+    cfg = LoaderConfig(final_size=(tw, int(h * s)), resize_scale=s, cache=False)
+    return load_scene(tables, scene, cfg, None)
+
+
+def run(args) -> int:
+    import json
+
+    from pfjax.errors import DatasetError
+    from pfjax.eval.validate import read_results
+    from pfjax.viz.render import render_scene
+
+    if args.max_frames is not None and args.max_frames < 1:
+        raise DatasetError("--max-frames must be >= 1", field="max_frames", value=args.max_frames)
+    data = read_results(args.results)
+    metrics = None
+    if args.metrics:
+        try:
+            metrics = json.loads(open(args.metrics).read())
+        except (OSError, json.JSONDecodeError) as e:
+            raise DatasetError(f"cannot read metrics: {e}", file=args.metrics) from None
+    scene = load_scene_by_name(args.dataroot, args.version, args.scene, args.split, args.tile_width)
+    mp4, png = render_scene(scene, data, args.out, fps=args.fps, max_frames=args.max_frames,
+                            tile_width=args.tile_width, range_m=args.range_m, min_score=args.min_score,
+                            metrics=metrics, progress=not args.no_progress)
+    print(f"wrote {mp4}")
+    print(f"wrote {png}")
+    return 0
