@@ -73,7 +73,7 @@ def write_summary(path, renderer, num_frames: int, metrics: dict | None = None, 
             ax.plot(range(num_frames), [sum(x == n for x in f.names) for f in frames], label=n,
                     color=np.asarray(class_color(n)) / 255)
         if names:
-            ax.legend(fontsize=7, ncol=2)
+            ax.legend(fontsize=6, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.18), frameon=False)
         ax.set_ylabel("boxes")
         ax.set_title("boxes per frame by class", fontsize=9)
     ax.set_xlabel("frame")
