@@ -1,7 +1,6 @@
 """The decoded-image cache: the second load reads it (faster, identical); a changed source
 image or preprocessing config invalidates it; cache=False writes nothing."""
 import os
-import time
 
 import numpy as np
 import pytest
@@ -46,13 +45,11 @@ def same(a, b):
 
 def test_second_load_reads_cache(ds, decodes):
     root, cache, _ = ds
-    t0 = time.perf_counter()
     first = load_scenes(root, VERSION, "all", cfg(cache), progress=False)
-    t1 = time.perf_counter()
     second = load_scenes(root, VERSION, "all", cfg(cache), progress=False)
-    t2 = time.perf_counter()
-    assert decodes == [24, 24]  # 2 scenes x 4 keyframes x 6 cameras, decoded once
-    assert t2 - t1 < t1 - t0, (t1 - t0, t2 - t1)
+    # 2 scenes x 4 keyframes x 6 cameras decoded by the first load, none by the second (its
+    # speed-up is measured by `python -m pfjax.data.bench`, not timed in a test)
+    assert decodes == [24, 24]
     same(first, second)
     assert isinstance(second[0].images, np.memmap) and not second[0].images.flags.writeable
     in_memory = load_scenes(root, VERSION, "all", cfg(cache, mmap=False), progress=False)
