@@ -37,13 +37,8 @@ json.dump(out, sys.stdout)
 
 
 @pytest.fixture(scope="module")
-def world(request, tmp_path_factory):
-    try:
-        root, version = request.getfixturevalue("tiny_world")
-    except pytest.FixtureLookupError:
-        from pfjax.world import generate
-        root, version = tmp_path_factory.mktemp("world"), "v1.0-trainval"
-        generate(root, scenes=1, val_scenes=1, samples=6, resolution=(320, 180), progress=False)
+def world(tiny_world):
+    root, version = tiny_world
     return root, version
 
 

@@ -14,13 +14,8 @@ from pfjax.geometry import box_corners, decode_boxes, project_points, transform_
 
 
 @pytest.fixture(scope="module")
-def world(request, tmp_path_factory):
-    try:
-        root, version = request.getfixturevalue("tiny_world")
-    except pytest.FixtureLookupError:
-        from pfjax.world import generate
-        root, version = tmp_path_factory.mktemp("world"), "v1.0-trainval"
-        generate(root, scenes=1, val_scenes=1, samples=6, resolution=(320, 180), progress=False)
+def world(tiny_world, tmp_path_factory):
+    root, version = tiny_world
     src_w, src_h = json.loads((root / "pfjax_world.json").read_text())["resolution"]
     # resize by 0.5, then keep the bottom 70% of the rows (PF-Track-S keeps 320 of 450)
     final = (src_w // 2, int(src_h // 2 * 0.7))
