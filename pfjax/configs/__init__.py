@@ -109,15 +109,17 @@ def _stage(base, stage: str, **train) -> Config:
 
 
 def f1() -> Config:
-    """CPU default detector stage: cpu_default model, 1-frame clips, B=2, 4000 steps."""
-    return _stage(cpu_default, "f1", batch_size=2, total_steps=4000, resize_range=(1.0, 1.1),
-                  checkpoint_every=200)
+    """CPU default detector stage: cpu_default model, 1-frame clips, B=2, 1800 steps at lr 4e-4
+    (warmup 200), 128 GT slots (synthetic frames hold up to ~100 boxes in range)."""
+    return _stage(cpu_default, "f1", batch_size=2, total_steps=1800, lr=4e-4, warmup_steps=200,
+                  resize_range=(1.0, 1.1), gt_capacity=128, checkpoint_every=100)
 
 
 def f3() -> Config:
-    """CPU default tracker stage: cpu_default model, 3-frame clips, B=2, 2000 steps, --init f1."""
-    return _stage(cpu_default, "f3", batch_size=2, total_steps=2000, resize_range=(1.0, 1.1),
-                  checkpoint_every=100)
+    """CPU default tracker stage: cpu_default model, 3-frame clips, B=2, 500 steps at lr 2e-4
+    (warmup 50), 128 GT slots, --init f1."""
+    return _stage(cpu_default, "f3", batch_size=2, total_steps=500, lr=2e-4, warmup_steps=50,
+                  resize_range=(1.0, 1.1), gt_capacity=128, checkpoint_every=50)
 
 
 def _tiny_train(stage: str) -> Config:
