@@ -116,9 +116,9 @@ def f1() -> Config:
 
 
 def f3() -> Config:
-    """CPU default tracker stage: cpu_default model, 3-frame clips, B=2, 500 steps at lr 2e-4
-    (warmup 50), 128 GT slots, --init f1."""
-    return _stage(cpu_default, "f3", batch_size=2, total_steps=500, lr=2e-4, warmup_steps=50,
+    """CPU default tracker stage: cpu_default model, 3-frame clips, B=2, 300 steps at lr 2e-4
+    (warmup 30), 128 GT slots, --init f1."""
+    return _stage(cpu_default, "f3", batch_size=2, total_steps=300, lr=2e-4, warmup_steps=30,
                   resize_range=(1.0, 1.1), gt_capacity=128, checkpoint_every=50)
 
 
