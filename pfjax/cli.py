@@ -13,7 +13,7 @@ from pfjax.errors import DatasetError
 
 # name -> (module, one-line help)
 COMMANDS = {
-    "demo": ("pfjax.demo", "generate a small synthetic world and summarise it (tracking joins once a model ships)"),
+    "demo": ("pfjax.demo", "track, evaluate and draw a small unseen synthetic world with the shipped model"),
     "world": ("pfjax.world.cli", "write the synthetic nuScenes-format world (tables + camera JPEGs)"),
     "data": ("pfjax.data.cli", "inspect a nuScenes-format dataset ('pfjax data check')"),
     "track": ("pfjax.tracker.cli", "run the tracker over a split and write a nuScenes tracking submission"),

@@ -4,11 +4,12 @@ import json
 import pytest
 
 from pfjax import cli
-from pfjax.tracker import cli as track_cli
+from pfjax.tracker import run as track_run
 
 
 def test_track_without_checkpoint_or_shipped_model_exits_2(tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr(track_cli, "SHIPPED", tmp_path / "no_model")
+    monkeypatch.delenv("PFJAX_MODEL_DIR", raising=False)
+    monkeypatch.setattr(track_run, "SHIPPED", tmp_path / "no_model")
     rc = cli.main(["track", "--dataroot", str(tmp_path), "--split", "val", "--out", str(tmp_path / "r.json")])
     assert rc == 2 and "no shipped model" in capsys.readouterr().err
 
@@ -29,3 +30,23 @@ def test_track_writes_submission_with_exactly_the_split_samples(tiny_world, tmp_
     for boxes in sub["results"].values():
         ids = [b["tracking_id"] for b in boxes]
         assert len(ids) == len(set(ids))
+
+
+def test_track_shipped_model_equals_its_params_random_init(tiny_world, tmp_path, monkeypatch, capsys):
+    """The shipped format (found via $PFJAX_MODEL_DIR, no --checkpoint) tracks exactly like the
+    same parameters: ship models.init(PRNGKey(0)) and compare with --init random --seed 0."""
+    import jax
+
+    from pfjax import models
+    from pfjax.configs import get_config
+    from pfjax.models.export import save_model
+
+    root, version = tiny_world
+    save_model(models.init(jax.random.PRNGKey(0), get_config("tiny")), "tiny", tmp_path / "model", {})
+    monkeypatch.setenv("PFJAX_MODEL_DIR", str(tmp_path / "model"))
+    common = ["--dataroot", str(root), "--version", version, "--split", "val", "--mode", "loop", "--no-progress"]
+    assert cli.main(["track", "--out", str(tmp_path / "shipped.json")] + common) == 0
+    assert "shipped model" in capsys.readouterr().err
+    assert cli.main(["track", "--config", "tiny", "--init", "random", "--seed", "0",
+                     "--out", str(tmp_path / "random.json")] + common) == 0
+    assert json.loads((tmp_path / "shipped.json").read_text()) == json.loads((tmp_path / "random.json").read_text())

@@ -24,6 +24,7 @@ Public API (stable; training and the CLI build on it)::
     state, outputs = tracker.track_sequence(params, cfg, frames)         # jit(lax.scan), [T, 150, ...]
     states, outputs = tracker.track_scenes(params, cfg, frames_S)        # vmap over scenes, [S, T, ...]
     state, outputs = tracker.track_loop(params, cfg, frames)             # per-frame Python loop
+    detections = tracker.detect_sequence(params, cfg, frames)            # f1 detector alone, [T, 300, ...]
 
 ``frame`` is one time slice of ``SceneData.frames()``: images uint8 [N, H, W, 3],
 lidar2img [N, 4, 4] f32, prev2cur [4, 4] f32 (frame t-1 LiDAR -> frame t LiDAR), timestamp [] f32.
@@ -43,6 +44,7 @@ track takes its noisy outputs and still dies after ``max_age`` misses. ``state.o
 sticky: check it on the host after a scene. ``PFJAX_XLA_OPT_LEVEL`` (env, read at import)
 sets XLA's backend optimisation level of these jits (the tests use 0: faster compiles).
 """
+from pfjax.tracker.detect import detect_frame, detect_sequence
 from pfjax.tracker.life_cycle import allocate_births, emit, life_cycle, write_tracks
 from pfjax.tracker.propagation import ego_motion, forecast_step, propagate
 from pfjax.tracker.sequence import TRACE_COUNT, jit_step, step, track_loop, track_scenes, track_sequence
@@ -51,5 +53,5 @@ from pfjax.tracker.state import TrackerState, empty, init_state
 __all__ = [
     "TrackerState", "empty", "init_state", "propagate", "forecast_step", "ego_motion",
     "write_tracks", "life_cycle", "allocate_births", "emit", "step", "jit_step",
-    "track_sequence", "track_scenes", "track_loop", "TRACE_COUNT",
+    "track_sequence", "track_scenes", "track_loop", "TRACE_COUNT", "detect_frame", "detect_sequence",
 ]

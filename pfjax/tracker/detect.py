@@ -1,0 +1,81 @@
+"""The stage-f1 detector alone: every frame decoded from an EMPTY tracker state (PFTRACK.md §6 f1).
+
+    from pfjax import tracker
+    outputs = tracker.detect_sequence(params, cfg, frames)        # [T, K_det, ...] (jit(lax.scan))
+    sub = pfjax.eval.export.detection_submission([scene], [outputs])
+
+Each frame runs ``models.frame_forward(params, cfg, init_state(cfg), frame, train=False)``: no
+track queries (every slot dead and masked), so only the M fresh detection queries carry
+anything, exactly as stage f1 trains. Their refined outputs, top ``k_det`` by score over all 10
+detection classes, come out in the tracker's fixed-shape output format (INTERFACES.md "Tracker
+outputs"): ``boxes [K,10]`` box code, ``scores``, ``labels`` (argmax class), ``ids`` (all -1),
+``forecast [K, fut_len, 2]`` (the motion head's future centres, as ``emit``), ``valid``. With
+``k_det > M`` the tail is padding (``valid`` False). Frames are independent: ``prev2cur`` and
+``timestamp`` are not read (an empty state has nothing to propagate), so the order of the frames
+does not matter and any batch of frames (one scene or several) can go in one call.
+
+``lax.scan`` over the frames (one frame's activations live at a time) measured as fast as
+``vmap`` (one batched forward) on ``cpu_default`` and uses far less memory; ``mode="vmap"`` is
+kept for comparison.
+"""
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+
+from pfjax.models.pftrack import compiler_options, frame_forward, is_traced
+from pfjax.tracker.life_cycle import _fill
+from pfjax.tracker.state import init_state
+
+K_DET = 300
+
+
+def select(cfg, out, k_det: int = K_DET) -> dict:
+    """FrameOutputs of one frame -> the fresh queries' top ``k_det`` detections (fixed shape)."""
+    M = cfg.model.num_queries
+    scores = out.scores[:M]
+    n = min(k_det, M)
+    top, idx = jax.lax.top_k(scores, n)
+    boxes = out.refined_boxes[:M][idx]
+    forecast = boxes[:, None, 0:2] + jnp.cumsum(out.motion[:M][idx], axis=1)
+    valid = jnp.isfinite(top) & jnp.all(jnp.isfinite(boxes), axis=-1)
+    det = dict(boxes=boxes, scores=top, labels=out.labels[:M][idx],
+               ids=jnp.full((n,), -1, jnp.int32), forecast=forecast, valid=valid)
+    if n < k_det:
+        pad = k_det - n
+        det = {k: jnp.concatenate([v, jnp.broadcast_to(_fill(v), (pad,) + v.shape[1:])], 0) for k, v in det.items()}
+    return det
+
+
+def detect_frame(params, cfg, frame, k_det: int = K_DET) -> dict:
+    """One frame (``SceneData.frames()[t]``) -> detections dict [k_det, ...]."""
+    out, _ = frame_forward(params, cfg, init_state(cfg), frame, train=False)
+    return select(cfg, out, k_det)
+
+
+def _detect(params, cfg, frames, k_det, mode):
+    f = functools.partial(detect_frame, params, cfg, k_det=k_det)
+    if mode == "vmap":
+        return jax.vmap(f)(frames)
+    return jax.lax.scan(lambda c, fr: (c, f(fr)), None, frames)[1]
+
+
+@functools.partial(jax.jit, static_argnums=(1, 3, 4), compiler_options=compiler_options())
+def _detect_jit(params, cfg, frames, k_det, mode):
+    return _detect(params, cfg, frames, k_det, mode)
+
+
+def detect_sequence(params, cfg, frames, k_det: int = K_DET, mode: str = "scan") -> dict:
+    """Frames [T, ...] (``SceneData.frames()``, any T) -> detections dict of [T, k_det, ...].
+
+    ``mode``: ``"scan"`` (jit of a ``lax.scan``, default) or ``"vmap"`` (all frames batched).
+    Compiles once per (T, k_det, mode): pad T to a bucket to share compiles across scenes.
+    """
+    if mode not in ("scan", "vmap"):
+        raise ValueError(f"mode must be 'scan' or 'vmap', not {mode!r}")
+    frames = {k: frames[k] for k in ("images", "lidar2img")}   # nothing else is read
+    if is_traced(params, frames):
+        return _detect(params, cfg, frames, k_det, mode)
+    return _detect_jit(params, cfg, frames, k_det, mode)

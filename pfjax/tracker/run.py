@@ -1,0 +1,164 @@
+"""Find a model and run it over scenes: shared by ``pfjax track`` and ``pfjax demo``.
+
+    from pfjax.tracker.run import load_model, run_scene
+    model = load_model()                          # the shipped model (or $PFJAX_MODEL_DIR)
+    model = load_model("/work/runs/f3")           # an orbax training workdir / checkpoint
+    model = load_model("/tmp/shipped", "f3:max_age=3")
+    outputs, overflow = run_scene(model.params, model.cfg, scene.frames())
+
+Where the model comes from: ``checkpoint`` when given (a shipped-format folder with
+config.json + params.msgpack, or an orbax training workdir, its checkpoints/ or one step
+directory), else ``$PFJAX_MODEL_DIR`` when set, else the model shipped in the package
+(``pfjax/assets/model``). The config is ``config`` when given, else the name the model records
+(shipped config.json ``config``, a workdir's config.json ``config_name``); a ``config`` starting
+with ``:`` (``":max_age=3"``) applies overrides to that recorded name.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from pathlib import Path
+
+from pfjax.errors import DatasetError
+
+SHIPPED = Path(__file__).resolve().parent.parent / "assets" / "model"
+ENV = "PFJAX_MODEL_DIR"
+
+
+class NoModelError(DatasetError):
+    """No model is shipped and none was named (exit 2, like every DatasetError)."""
+
+
+@dataclasses.dataclass
+class Model:
+    cfg: object            # pfjax.configs.Config
+    params: object         # params pytree (NumPy leaves)
+    source: str            # where it came from, for messages
+    info: dict             # shipped config.json (provenance), or {} for orbax / random
+
+
+def model_dir() -> Path:
+    """The default shipped-format folder: ``$PFJAX_MODEL_DIR`` or the package's ``assets/model``."""
+    env = os.environ.get(ENV)
+    return Path(env) if env else SHIPPED
+
+
+def _recorded_config_name(path: Path):
+    """The config name recorded with an orbax checkpoint (the workdir's config.json or a step's meta)."""
+    for cand in [path / "config.json", path.parent / "config.json", path.parent.parent / "config.json"]:
+        if cand.is_file():
+            try:
+                d = json.loads(cand.read_text())
+            except (OSError, json.JSONDecodeError):
+                continue
+            for key in ("config_name", "name", "config"):
+                v = d.get(key) if isinstance(d, dict) else None
+                if isinstance(v, str):
+                    return v
+                if isinstance(v, dict) and isinstance(v.get("name"), str):
+                    return v["name"]
+    for meta in sorted(path.glob("**/meta/*")):
+        try:
+            d = json.loads(meta.read_text())
+        except (OSError, json.JSONDecodeError, UnicodeDecodeError):
+            continue
+        if isinstance(d, dict) and isinstance(d.get("config") or d.get("config_name"), str):
+            return d.get("config") or d.get("config_name")
+    return None
+
+
+def _config(name: str, recorded, where):
+    from pfjax.configs import get_config
+
+    if name is None:
+        name = recorded
+    elif name.startswith(":"):  # overrides on top of the recorded name (which may carry overrides itself)
+        base, extra = recorded or "cpu_default", name[1:].strip(",")
+        name = base if not extra else base + ("," if ":" in base else ":") + extra
+    if name is None:
+        name = "cpu_default"
+    try:
+        return get_config(name)
+    except (KeyError, TypeError, ValueError) as e:
+        raise DatasetError(f"unusable config {name!r}: {e.args[0] if e.args else e}", file=str(where),
+                           field="config", value=name) from None
+
+
+def _abstract(cfg):
+    import jax
+
+    from pfjax import models
+
+    return jax.eval_shape(lambda r: models.init(r, cfg), jax.random.PRNGKey(0))
+
+
+def load_shipped(path, config: str | None = None) -> Model:
+    """A shipped-format folder (config.json + params.msgpack) -> Model."""
+    from pfjax.models.export import load_model_dir, read_model_info
+
+    path = Path(path)
+    info = read_model_info(path)
+    cfg = _config(config, info["config"], path / "config.json")
+    return Model(cfg, load_model_dir(path, _abstract(cfg)), f"shipped model {path} (config {cfg.name})", info)
+
+
+def load_model(checkpoint=None, config: str | None = None, *, init: str | None = None, seed: int = 0) -> Model:
+    """The model to track with; see the module docstring. ``init="random"``: random parameters of
+    ``config`` (default cpu_default). Raises NoModelError when nothing is shipped and nothing named,
+    DatasetError for a missing / incompatible checkpoint."""
+    from pfjax.models.export import is_model_dir
+
+    if init == "random" and checkpoint is not None:
+        raise DatasetError("--init random and --checkpoint exclude each other", field="checkpoint", value=str(checkpoint))
+    if init == "random":
+        import jax
+
+        from pfjax import models
+        cfg = _config(config, None, "--config")
+        return Model(cfg, models.init(jax.random.PRNGKey(seed), cfg), f"random init (config {cfg.name}, seed {seed})", {})
+    if checkpoint is None:
+        path = model_dir()
+        if not is_model_dir(path):
+            if os.environ.get(ENV):
+                raise NoModelError(f"no shipped model in ${ENV} (needs config.json and params.msgpack)", file=str(path))
+            raise NoModelError(f"no shipped model (nothing in {path}); pass --checkpoint WORKDIR, "
+                               "set $PFJAX_MODEL_DIR, or use --config NAME --init random")
+        return load_shipped(path, config)
+    path = Path(checkpoint)
+    if not path.exists():
+        raise DatasetError("checkpoint not found", file=str(path))
+    if is_model_dir(path):
+        return load_shipped(path, config)
+    from pfjax.train.checkpoint import load_params
+
+    cfg = _config(config, _recorded_config_name(path), path)
+    return Model(cfg, load_params(path, _abstract(cfg)), f"checkpoint {path} (config {cfg.name})", {})
+
+
+def loader_config(cfg, **kw):
+    """The loader settings the tracker expects for ``cfg`` (its cameras and image size)."""
+    from pfjax.classes import CAMERAS
+    from pfjax.data import LoaderConfig
+
+    return LoaderConfig(final_size=tuple(cfg.model.image_size), cameras=tuple(CAMERAS[: cfg.model.num_cameras]), **kw)
+
+
+def run_scene(params, cfg, frames, mode="scan", bucket=8):
+    """One scene -> (outputs dict of NumPy [T, K_out, ...], overflow flag). T is padded up to a multiple of
+    ``bucket`` (repeating the last frame; causal, so earlier outputs are unchanged) so
+    scenes of nearby lengths share one compiled scan."""
+    import jax
+    import numpy as np
+
+    from pfjax import tracker
+
+    T = int(frames["images"].shape[0])
+    if mode == "loop":
+        state, out = tracker.track_loop(params, cfg, frames)
+        return {k: np.asarray(v) for k, v in jax.device_get(out).items()}, bool(state.overflow)
+    Tp = -(-T // bucket) * bucket
+    if Tp != T:
+        frames = {k: np.concatenate([v, np.repeat(v[-1:], Tp - T, 0)], 0) for k, v in frames.items()}
+    state, out = tracker.track_sequence(params, cfg, frames)
+    return {k: np.asarray(v)[:T] for k, v in jax.device_get(out).items()}, bool(state.overflow)

@@ -1,0 +1,239 @@
+"""The shipped model format (pfjax.models.export, experiments/ship_model.py), model resolution
+(pfjax.tracker.run.load_model) and `pfjax demo` end to end with a tiny random shipped model."""
+import importlib.util
+import json
+import re
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from pfjax import cli
+
+ROOT = Path(__file__).resolve().parent.parent
+# Thresholds 0: the random tiny model then emits boxes, so tracking, export, eval and drawing all see some.
+TINY = "tiny:record_threshold=0.0,output_threshold=0.0"
+
+
+def _tiny_params(seed=0):
+    import jax
+
+    from pfjax import models
+    from pfjax.configs import get_config
+
+    return models.init(jax.random.PRNGKey(seed), get_config("tiny"))
+
+
+def _abstract(name="tiny"):
+    import jax
+
+    from pfjax import models
+    from pfjax.configs import get_config
+
+    cfg = get_config(name)
+    return jax.eval_shape(lambda r: models.init(r, cfg), jax.random.PRNGKey(0))
+
+
+@pytest.fixture(scope="module")
+def shipped(tmp_path_factory):
+    from pfjax.models.export import save_model
+
+    d = tmp_path_factory.mktemp("shipped_tiny")
+    save_model(_tiny_params(), TINY, d, {"note": "random tiny model for tests"})
+    return d
+
+
+def test_save_load_round_trip_is_exact(tmp_path):
+    import jax
+
+    from pfjax.models.export import load_model_dir, read_model_info, save_model
+
+    params = _tiny_params(seed=3)
+    meta = save_model(params, "tiny", tmp_path, {"steps": 7, "note": "x"})
+    info = read_model_info(tmp_path)
+    assert info == json.loads((tmp_path / "config.json").read_text()) == meta
+    assert info["config"] == "tiny" and info["steps"] == 7 and info["format"] == "pfjax-model-1"
+    assert info["params_bytes"] == (tmp_path / "params.msgpack").stat().st_size
+    assert info["param_count"] == sum(np.size(x) for x in jax.tree.leaves(params))
+    back = load_model_dir(tmp_path, _abstract())
+    a, b = jax.tree_util.tree_leaves_with_path(params), jax.tree_util.tree_leaves_with_path(back)
+    assert [k for k, _ in a] == [k for k, _ in b]
+    for (_, x), (_, y) in zip(a, b):
+        assert y.dtype == np.float32 and np.array_equal(np.asarray(x), y)
+    assert not list(tmp_path.glob("*.tmp"))
+
+
+def _bad_model(tmp_path, how):
+    from pfjax.models.export import save_model
+
+    import jax
+
+    params = dict(_tiny_params())
+    if how == "shape":  # the first cls_head leaf one wider
+        first = [True]
+
+        def widen(path, x):
+            if first[0] and jax.tree_util.keystr(path).startswith("['cls_head']"):
+                first[0] = False
+                return np.zeros(np.shape(x)[:-1] + (np.shape(x)[-1] + 1,), np.float32)
+            return x
+        params = jax.tree_util.tree_map_with_path(widen, params)
+    else:
+        del params["cls_head"]
+    save_model(params, "tiny", tmp_path / how, {})
+    return tmp_path / how
+
+
+@pytest.mark.parametrize("how,words", [("shape", "has shape"), ("missing", "missing")])
+def test_incompatible_shipped_model_one_line_error_exit_2(tmp_path, monkeypatch, capsys, how, words):
+    bad = _bad_model(tmp_path, how)
+    monkeypatch.setenv("PFJAX_MODEL_DIR", str(bad))
+    rc = cli.main(["track", "--dataroot", str(tmp_path), "--split", "val", "--out", str(tmp_path / "r.json")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1, err
+    assert "shipped model incompatible" in err[0] and words in err[0] and "['cls_head']" in err[0]
+    assert f"file={bad / 'params.msgpack'}" in err[0]
+    rc = cli.main(["track", "--checkpoint", str(bad), "--dataroot", str(tmp_path), "--out", str(tmp_path / "r.json")])
+    assert rc == 2 and "shipped model incompatible" in capsys.readouterr().err
+
+
+def test_load_model_resolution(tmp_path, shipped, monkeypatch):
+    """Shipped default via $PFJAX_MODEL_DIR, --config overrides (full and ':field=value'), orbax
+    params directories, and experiments/ship_model.py from such a checkpoint."""
+    import jax
+    import orbax.checkpoint as ocp
+
+    from pfjax.errors import DatasetError
+    from pfjax.tracker.run import NoModelError, load_model
+
+    monkeypatch.setenv("PFJAX_MODEL_DIR", str(shipped))
+    m = load_model()
+    assert m.cfg.tracker.record_threshold == 0.0 and m.info["note"].startswith("random")
+    assert load_model(config=":max_age=2").cfg.tracker.max_age == 2
+    assert load_model(config=":max_age=2").cfg.tracker.record_threshold == 0.0
+    assert load_model(config="tiny:max_age=1").cfg.tracker.record_threshold == 0.4
+    assert load_model(shipped).cfg.tracker.max_age == 3
+    with pytest.raises(DatasetError, match="unusable config"):
+        load_model(config="no_such_config")
+    monkeypatch.setenv("PFJAX_MODEL_DIR", str(tmp_path / "nothing"))
+    with pytest.raises(NoModelError, match="PFJAX_MODEL_DIR"):
+        load_model()
+
+    params = _tiny_params(seed=5)
+    ocp.StandardCheckpointer().save((tmp_path / "run" / "params").absolute(), params)
+    m = load_model(tmp_path / "run", "tiny")
+    assert all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(params), jax.tree.leaves(m.params)))
+
+    spec = importlib.util.spec_from_file_location("ship_model", ROOT / "experiments" / "ship_model.py")
+    ship = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ship)
+    assert ship.main(["--checkpoint", str(tmp_path / "run"), "--config", "tiny", "--out", str(tmp_path / "ship"),
+                      "--note", "test"]) == 0
+    m2 = load_model(tmp_path / "ship")
+    assert m2.info["note"] == "test" and m2.cfg.name == "tiny"
+    assert all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(params), jax.tree.leaves(m2.params)))
+    assert ship.main(["--checkpoint", str(tmp_path / "run"), "--config", "cpu_default", "--out",
+                      str(tmp_path / "ship2")]) == 2
+
+
+def test_demo_without_model_exits_2(tmp_path, monkeypatch, capsys):
+    from pfjax.tracker import run as track_run
+
+    monkeypatch.delenv("PFJAX_MODEL_DIR", raising=False)
+    monkeypatch.setattr(track_run, "SHIPPED", tmp_path / "no_model")
+    rc = cli.main(["demo", "--out", str(tmp_path / "demo")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "no trained model is shipped" in err[0]
+    assert not (tmp_path / "demo").exists()
+
+
+def test_demo_output_folder_rules(tmp_path):
+    from pfjax.demo import MARKER, prepare_out
+    from pfjax.errors import DatasetError
+
+    foreign = tmp_path / "foreign"
+    foreign.mkdir()
+    (foreign / "thesis.tex").write_text("mine")
+    with pytest.raises(DatasetError, match="not written by pfjax demo"):
+        prepare_out(foreign)
+    assert (foreign / "thesis.tex").read_text() == "mine"
+
+    old = tmp_path / "old"
+    (old / "world" / "samples").mkdir(parents=True)
+    (old / "world" / "samples" / "stale.jpg").write_bytes(b"x")
+    (old / "viz").mkdir()
+    (old / "viz" / "scene-9999.mp4").write_bytes(b"x")
+    (old / "results.json").write_text("{}")
+    (old / "notes.txt").write_text("keep")
+    (old / MARKER).write_text("{}")
+    prepare_out(old)
+    assert sorted(p.name for p in old.iterdir()) == sorted([MARKER, "notes.txt"])
+    assert json.loads((old / MARKER).read_text())["status"] == "running"
+
+
+def test_attach_forecasts_global_coordinates():
+    from pfjax.demo import attach_forecasts
+
+    l2g = np.eye(4)
+    l2g[:3, :3] = [[0, -1, 0], [1, 0, 0], [0, 0, 1]]  # 90 degrees about z
+    l2g[:3, 3] = [100.0, 50.0, 2.0]
+    scene = SimpleNamespace(sample_tokens=["s0"], l2g=l2g[None])
+    boxes = np.zeros((1, 3, 10), np.float32)
+    boxes[..., 7] = 1.0  # cos(yaw)
+    out = dict(ids=np.array([[4, 4, 7]]), valid=np.array([[True, True, False]]), scores=np.array([[0.2, 0.9, 0.99]]),
+               boxes=boxes, forecast=np.array([[[[1.0, 0.0], [2.0, 0.0]], [[0.0, 1.0], [0.0, 2.0]], [[9, 9], [9, 9]]]]))
+    sub = {"meta": {}, "results": {"s0": [{"tracking_id": "4", "sample_token": "s0"},
+                                          {"tracking_id": "7", "sample_token": "s0"}]}}
+    res = attach_forecasts(sub, [scene], [out])
+    assert np.allclose(res["results"]["s0"][0]["forecast"], [[99.0, 50.0], [98.0, 50.0]])  # slot 1: best score
+    assert "forecast" not in res["results"]["s0"][1]  # id 7 is not valid: nothing to attach
+    assert "forecast" not in sub["results"]["s0"][0]  # the submission itself is left alone
+
+
+def test_demo_end_to_end(tmp_path, shipped, monkeypatch, capsys):
+    from pfjax.demo import overall_line
+    from pfjax.eval.gt import Tables
+    from pfjax.eval.tracking import evaluate_tracking
+    from pfjax.eval.validate import parse_results, read_results
+    from pfjax.viz.video import video_info
+
+    import cv2
+
+    monkeypatch.setenv("PFJAX_MODEL_DIR", str(shipped))
+    out = tmp_path / "demo"
+    rc = cli.main(["demo", "--out", str(out), "--samples", "6", "--resolution", "160x90", "--tile-width", "160",
+                   "--no-progress"])
+    text = capsys.readouterr().out
+    assert rc == 0, text
+    world = out / "world"
+    assert json.loads((world / "splits.json").read_text())["train"] == []
+    assert json.loads((world / "pfjax_world.json").read_text())["seed"] == 9001
+
+    data = read_results(out / "results.json")
+    tables = Tables(world, "v1.0-trainval")
+    tokens = tables.split_sample_tokens("val")
+    parse_results(data, tokens, "tracking", path=str(out / "results.json"))  # raises on any invalid box
+    assert set(data["results"]) == set(tokens) and len(tokens) == 6
+    assert sum(len(v) for v in data["results"].values()) > 0
+
+    summary = evaluate_tracking(world, "v1.0-trainval", "val", out / "results.json")
+    assert overall_line(summary) in text.splitlines()
+    printed = dict(re.findall(r"(AMOTA|AMOTP|RECALL|MOTA|IDS) (\S+)", overall_line(summary)))
+    assert float(printed["AMOTA"]) == pytest.approx(summary["amota"], abs=5e-5)
+    saved = json.loads((out / "metrics_summary.json").read_text())
+    assert saved["amota"] == pytest.approx(summary["amota"]) and saved["ids"] == summary["ids"]
+    for c in ("car", "pedestrian", "overall"):
+        assert re.search(rf"^{c}\s", text, re.M)
+    for stage in ("world", "load", "track", "eval", "draw"):
+        assert re.search(rf"{stage} \d+\.\d s", text)
+
+    (scene,) = json.loads((world / "splits.json").read_text())["val"]
+    mp4, png = out / "viz" / f"{scene}.mp4", out / "viz" / f"{scene}.png"
+    n, wh = video_info(mp4)
+    assert n == 6 and wh[0] > 160 and mp4.stat().st_size > 10_000
+    img = cv2.imread(str(png))
+    assert img is not None and img.shape[0] > 200 and img.shape[1] > 400 and img.std() > 5
+    assert str(mp4) in text and str(png) in text
+    marker = json.loads((out / "pfjax-demo.json").read_text())
+    assert marker["status"] == "done" and marker["metrics"]["amota"] == pytest.approx(summary["amota"])
