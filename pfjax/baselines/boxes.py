@@ -99,13 +99,17 @@ def iou_3d(a, b) -> float:
     return float(inter / union) if union > 0 else 0.0
 
 
-def pairwise(fn, boxes_a: np.ndarray, boxes_b: np.ndarray, gate: float = 20.0, fill: float = 0.0) -> np.ndarray:
-    """[N, M] of ``fn`` over box pairs; pairs whose centres are more than ``gate`` m apart get ``fill``."""
+def pairwise(fn, boxes_a: np.ndarray, boxes_b: np.ndarray, gate: float = 20.0, fill: float = 0.0,
+             mask=None) -> np.ndarray:
+    """[N, M] of ``fn`` over box pairs; pairs whose centres are more than ``gate`` m apart, or
+    where ``mask`` [N, M] (optional) is False, get ``fill`` (``fn`` is not called for them)."""
     out = np.full((len(boxes_a), len(boxes_b)), fill, dtype=float)
     if out.size == 0:
         return out
     a, b = np.asarray(boxes_a, dtype=float), np.asarray(boxes_b, dtype=float)
     near = np.hypot(a[:, None, 0] - b[None, :, 0], a[:, None, 1] - b[None, :, 1]) <= gate
+    if mask is not None:
+        near &= np.asarray(mask, dtype=bool)
     for i, j in zip(*np.nonzero(near)):
         out[i, j] = fn(a[i], b[j])
     return out

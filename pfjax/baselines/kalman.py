@@ -95,12 +95,16 @@ def affinity(metric: str, det_boxes, trk_boxes, det_names, trk_names, threshold=
         d = np.hypot(det_boxes[:, None, 0] - trk_boxes[None, :, 0], det_boxes[:, None, 1] - trk_boxes[None, :, 1])
         lim = np.array([CLS_VELOCITY_ERROR[n] for n in det_names])[:, None] if threshold is None else threshold
         return -d, same & (d < lim)
+    # Only same-class pairs can match, so only they are computed (pure speed: the others' values
+    # are never read); for IoU also only pairs whose BEV circumcircles meet (else IoU is 0 = fill).
     if metric == "iou":
-        a = pairwise(iou_3d, det_boxes, trk_boxes, fill=0.0)
+        r_d, r_t = np.hypot(det_boxes[:, 4], det_boxes[:, 5]) / 2, np.hypot(trk_boxes[:, 4], trk_boxes[:, 5]) / 2
+        d = np.hypot(det_boxes[:, None, 0] - trk_boxes[None, :, 0], det_boxes[:, None, 1] - trk_boxes[None, :, 1])
+        a = pairwise(iou_3d, det_boxes, trk_boxes, fill=0.0, mask=same & (d <= r_d[:, None] + r_t[None, :] + 1e-6))
         return a, same & (a > (0.01 if threshold is None else threshold))
     if metric == "giou":
         from pfjax.baselines.boxes import bev_giou
-        a = pairwise(bev_giou, det_boxes, trk_boxes, fill=-1.0)
+        a = pairwise(bev_giou, det_boxes, trk_boxes, fill=-1.0, mask=same)
         return a, same & (a > (-0.5 if threshold is None else threshold))
     raise ValueError(f"unknown metric {metric!r}")
 

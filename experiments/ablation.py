@@ -1,0 +1,56 @@
+"""Ablation of PF-Track's modules (paper Tab. ablation, small-res), trained variants.
+
+Each run is a stage-f3 training from the f1 checkpoint with the switches below
+(pfjax/configs/base.py), then tracked on the eval split:
+
+=========  =====================================================  ==========================
+run        trained with                                          rows (inference setting)
+=========  =====================================================  ==========================
+baseline   query_refinement, track_refinement, prediction off    baseline (extension off)
+qr         track_refinement, prediction off                      +QR (extension off)
+qr_tr      prediction off                                        +QR+TR (extension off); +QR+TR+Ext
+pred       query_refinement, track_refinement off                +Pred (extension off); +Pred+Ext
+full       (the f3 config)                                       all; all without Ext
+=========  =====================================================  ==========================
+
+QR = ``query_refinement`` (cross-frame and cross-object attention, both on), TR =
+``track_refinement`` (refined cls/reg heads; off: the boxes of the last decoder layer),
+Pred = ``prediction`` (motion head; off: queries propagate by the decoded velocity), Ext =
+``extension``. Extension is inference-only (training has no extended tracks, PFTRACK.md §6),
+so +Pred and +Pred+Ext are one trained model evaluated twice, as are "all" and "all without
+Ext" (the paper's 0.391 / 471 row of its other tables). "+QR+TR+Ext" extends along constant-
+velocity forecasts; the paper's "Velo Prop" (0.382 / 192) trained the motion head but propagated
+by velocity, which pfjax does not model, so it is only comparable in spirit. The f1 params are
+pruned to each variant's modules before ``--init`` (``pfjax train --init`` wants the exact tree).
+
+    # real runs (the lead; ~3 s/step on this CPU -> ~8 min per 150-step variant plus eval):
+    nice -n 19 python experiments/ablation.py --f1 /work/runs/f1 --runs-dir /work/runs/variants --steps 150
+    nice -n 19 python experiments/ablation.py --eval-only --steps 150          # re-evaluate existing runs
+    # smoke test on a tiny world (see tests/conftest.py / pfjax world):
+    python experiments/ablation.py --base tiny_f3 --f1 /tmp/tw_runs/f1 --runs-dir /tmp/tw_runs/v --steps 2 \
+        --dataroot /tmp/tw --eval-dataroot /tmp/tw --out-dir /tmp/tw_results
+
+Writes experiments/results/ablation.{json,md}. Paper (nuScenes val, PF-Track-S) beside each row.
+Result: not run yet at full length (the lead runs it when the CPU is free).
+"""
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import common  # noqa: E402
+
+OFF = dict(extension=False)
+VARIANTS = {
+    "baseline": (dict(query_refinement=False, track_refinement=False, prediction=False), {"baseline": OFF}),
+    "qr": (dict(track_refinement=False, prediction=False), {"+QR": OFF}),
+    "qr_tr": (dict(prediction=False), {"+QR+TR": OFF, "+QR+TR+Ext": {}}),
+    "pred": (dict(query_refinement=False, track_refinement=False), {"+Pred": OFF, "+Pred+Ext": {}}),
+    "full": ({}, {"all (PF-Track)": {}, "all without Ext": OFF}),
+}
+PAPER = {"baseline": (0.368, 1.421, 507), "+QR": (0.378, 1.414, 453), "+QR+TR": (0.380, 1.408, 400),
+         "+QR+TR+Ext": (0.382, 1.359, 192), "+Pred": (0.374, 1.402, 469), "+Pred+Ext": (0.391, 1.360, 155),
+         "all (PF-Track)": (0.408, 1.343, 166), "all without Ext": (0.391, 1.387, 471)}
+
+if __name__ == "__main__":
+    sys.exit(common.variant_main("ablation", __doc__, VARIANTS, {
+        k: dict(amota=a, amotp=p, ids=i) for k, (a, p, i) in PAPER.items()}))

@@ -1,0 +1,41 @@
+"""Cross-frame / cross-object attention in query refinement (paper appendix Tab.
+cross_frame_cross_object), trained variants.
+
+Four stage-f3 runs from the f1 checkpoint, each evaluated with and without track extension:
+
+================  ==========================================  =================================
+run               trained with                                attention
+================  ==========================================  =================================
+full              (the f3 config)                             cross-frame + cross-object
+no_cross_object   cross_object=False                          cross-frame only
+no_cross_frame    cross_frame=False                           cross-object only
+no_qr             query_refinement=False                      none (TR and Pred stay on)
+================  ==========================================  =================================
+
+The paper has no "none" row (its ablation's QR-off rows also drop TR). The f1 params are
+pruned to each variant's modules before ``--init``. "full" is shared with ablation.py.
+
+    nice -n 19 python experiments/attention.py --f1 /work/runs/f1 --runs-dir /work/runs/variants --steps 150
+    nice -n 19 python experiments/attention.py --eval-only --steps 150
+    python experiments/attention.py --base tiny_f3 ...                     # smoke test, see ablation.py
+
+Writes experiments/results/attention.{json,md}. Paper (PF-Track-S) beside each row.
+Result: not run yet at full length (the lead runs it when the CPU is free).
+"""
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import common  # noqa: E402
+
+RUNS = {"full": ({}, "both"), "no_cross_object": (dict(cross_object=False), "cross-frame only"),
+        "no_cross_frame": (dict(cross_frame=False), "cross-object only"),
+        "no_qr": (dict(query_refinement=False), "none")}
+VARIANTS = {run: (train, {label: dict(extension=False), f"{label} + Ext": {}}) for run, (train, label) in RUNS.items()}
+PAPER = {"both": (0.391, 1.387, 471), "both + Ext": (0.408, 1.343, 166),
+         "cross-object only": (0.385, 1.402, 410), "cross-object only + Ext": (0.395, 1.373, 171),
+         "cross-frame only": (0.383, 1.390, 481), "cross-frame only + Ext": (0.399, 1.352, 155)}
+
+if __name__ == "__main__":
+    sys.exit(common.variant_main("attention", __doc__, VARIANTS, {
+        k: dict(amota=a, amotp=p, ids=i) for k, (a, p, i) in PAPER.items()}))

@@ -1,0 +1,45 @@
+"""Track-extension length sweep (paper Fig. "Track extension assists MOT"), inference only.
+
+One trained model, tracked on the eval split with ``extension=True`` and ``max_age`` 0..7
+(must stay < fut_len = 8) and with ``extension=False``; AMOTA, AMOTP, RECALL, MOTA, IDS per row.
+
+pfjax's ``max_age`` counts consecutive low-score frames including the one that kills: a
+track is extended for at most ``max_age - 1`` frames (``max_age`` 0 and 1 both mean: a
+low-score live track dies at once). ``extension=False`` is not the same as no extension
+length: the low-score track then stays live on its own noisy outputs (committed, counted as
+misses) until ``max_age`` (7) misses. The paper gives the curve only as a figure (no numbers):
+AMOTA rises with the extension length up to ~2 s and then saturates, IDS falls; the paper's
+appendix picks 4 frames (2.0 s) for the small-res model, the released code 7 (PFTRACK.md §4).
+
+    nice -n 19 python experiments/extension_sweep.py                       # /work/runs/f3, else f1
+    nice -n 19 python experiments/extension_sweep.py --checkpoint /work/runs/f3 --dataroot /work/worlds/val_s2
+
+Writes experiments/results/extension_sweep.{json,md}.
+
+Result (2-vCPU Xeon CPU box, see results/extension_sweep.md for the latest run): filled in below.
+"""
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import common  # noqa: E402
+
+
+def main():
+    args = common.inference_parser(__doc__).parse_args()
+    settings = [(f"max_age={a}", dict(extension=True, max_age=a)) for a in range(8)]
+    settings.append(("extension=False", dict(extension=False)))
+    rows = common.run_settings(args, settings)
+    for r in rows:
+        ov = dict(settings)[r["row"]]
+        r["extended_frames"] = max(0, ov["max_age"] - 1) if ov["extension"] else 0
+    cols = [("setting", "row"), ("max extended frames", "extended_frames"), *common.METRIC_COLUMNS,
+            ("boxes", "num_boxes")]
+    md = common.header("Track-extension length sweep (inference only)", args, rows) + common.markdown_table(rows, cols)
+    common.save_results(args.out_name or "extension_sweep", rows, md, meta=dict(vars(args), machine=common.machine()),
+                        out_dir=args.out_dir)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

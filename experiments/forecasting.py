@@ -1,0 +1,70 @@
+"""Forecasting (paper Tab. e2e_prediction) and velocity vs learned propagation, inference only.
+
+1. ADE / FDE at 4 s (horizon 8 keyframes) of the tracker's forecasts on true-positive tracks
+   (``pfjax.eval.forecasting.forecasting_metrics``: Hungarian match < 2 m per class, GT with
+   all 8 future boxes), against the constant-velocity baseline on the same pairs (each box's
+   own decoded velocity x the real time offsets). Paper: PF-Track 1.88 / 2.38, constant
+   velocity 2.10 / 2.64 (LSTM 2.32 / 2.87, VectorNet 2.01 / 2.48 are trained baselines, not run).
+2. Tracking metrics of the same model with ``prediction=False`` at inference ("velocity
+   propagation": queries move by the decoded velocity x 0.5 s and the forecast used by track
+   extension is constant velocity) vs its learned motion head, each with extension on/off.
+   This is an INFERENCE-TIME SWITCH on a model trained with prediction on (its motion head is
+   simply not used); the paper's "Velo Prop" rows (0.374 / 478 IDS without extension, 0.382 /
+   192 with; PF-Track 0.391 / 471 and 0.408 / 166) are a model trained that way
+   (experiments/ablation.py trains pfjax's equivalent).
+
+    nice -n 19 python experiments/forecasting.py                           # /work/runs/f3, else f1
+    nice -n 19 python experiments/forecasting.py --checkpoint /work/runs/f3
+
+Writes experiments/results/forecasting.{json,md}.
+
+Result (2-vCPU Xeon CPU box, see results/forecasting.md for the latest run): filled in below.
+"""
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import common  # noqa: E402
+
+PAPER_TRACKING = {"learned motion head, extension": (0.408, 166), "learned motion head, no extension": (0.391, 471),
+                  "velocity propagation, extension": (0.382, 192), "velocity propagation, no extension": (0.374, 478)}
+
+
+def main():
+    from pfjax.eval.forecasting import forecasting_metrics
+
+    p = common.inference_parser(__doc__)
+    p.add_argument("--horizon", type=int, default=8, help="forecast steps scored (8 = 4 s at 2 Hz)")
+    args = p.parse_args()
+    settings = [("learned motion head, extension", {}),
+                ("learned motion head, no extension", dict(extension=False)),
+                ("velocity propagation, extension", dict(prediction=False)),
+                ("velocity propagation, no extension", dict(prediction=False, extension=False))]
+    rows = common.run_settings(args, settings, keep=lambda s: forecasting_metrics(
+        s["_scenes"], s["_outputs"], horizon=args.horizon))
+    for r in rows:
+        r["paper_amota"], r["paper_ids"] = PAPER_TRACKING[r["row"]]
+    learned, velo = rows[0], rows[2]
+    fc = [dict(row="PF-Track (learned forecasts)", ade=learned["ade"], fde=learned["fde"],
+               miss=learned["miss_rate"], pairs=learned["num_pairs"], paper_ade=1.88, paper_fde=2.38),
+          dict(row="constant velocity (same pairs)", ade=learned["cv_ade"], fde=learned["cv_fde"],
+               miss=learned["cv_miss_rate"], pairs=learned["num_pairs"], paper_ade=2.10, paper_fde=2.64),
+          dict(row="prediction=False at inference (its own pairs)", ade=velo["ade"], fde=velo["fde"],
+               miss=velo["miss_rate"], pairs=velo["num_pairs"])]
+    fc_cols = [("method", "row"), ("ADE", "ade"), ("FDE", "fde"), ("miss rate (FDE > 2 m)", "miss"),
+               ("pairs", "pairs"), ("paper ADE", "paper_ade"), ("paper FDE", "paper_fde")]
+    tr_cols = [("setting", "row"), ("inference", "eval"), *common.METRIC_COLUMNS, ("boxes", "num_boxes"),
+               ("ADE", "ade"), ("FDE", "fde"), ("paper AMOTA", "paper_amota"), ("paper IDS", "paper_ids")]
+    md = common.header("Forecasting and velocity propagation (inference only)", args, rows)
+    md += f"## ADE / FDE at {args.horizon * 0.5:g} s on true-positive tracks (extension on)\n\n"
+    md += common.markdown_table(fc, fc_cols)
+    md += ("\n## Tracking: learned forecasts vs velocity propagation\n\n`prediction=False` is an inference-time "
+           "switch here (the model was trained with the motion head); the paper's numbers are of models trained "
+           "each way.\n\n") + common.markdown_table(rows, tr_cols)
+    common.save_results(args.out_name or "forecasting", rows + fc, md, meta=dict(vars(args), machine=common.machine()),
+                        out_dir=args.out_dir)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,46 @@
+"""Length of motion prediction (paper Tab. prediction_length), trained variants.
+
+Three stage-f3 runs from the f1 checkpoint with ``fut_len`` 4 / 6 / 8 (2 / 3 / 4 s at 2 Hz),
+each evaluated with and without track extension. ``max_age`` must stay < fut_len (the
+extension walks the stored forecast), so each run sets ``max_age = min(7, fut_len - 1)``:
+3 / 5 / 7 (pfjax extends at most max_age - 1 frames). fut_len changes no parameter shape
+(the motion tokens are zeros, the time embedding is sinusoidal), so f1 initialises all three;
+the fut_len=8 run is the full model (run "full", shared with ablation.py and attention.py).
+
+    nice -n 19 python experiments/prediction_length.py --f1 /work/runs/f1 --runs-dir /work/runs/variants --steps 150
+    nice -n 19 python experiments/prediction_length.py --eval-only --steps 150
+    python experiments/prediction_length.py --base tiny_f3 ...             # smoke test, see ablation.py
+
+(the tiny config has fut_len 4: its smoke test trains fut_len 2 / 3 / 4 instead: ``--tiny``.)
+
+Writes experiments/results/prediction_length.{json,md}. Paper (PF-Track-S) beside each row.
+Result: not run yet at full length (the lead runs it when the CPU is free).
+"""
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import common  # noqa: E402
+
+PAPER = {2.0: ((0.392, 1.376, 604), (0.402, 1.342, 217)), 3.0: ((0.392, 1.372, 540), (0.402, 1.340, 208)),
+         4.0: ((0.391, 1.387, 471), (0.408, 1.343, 166))}
+
+
+def variants(lengths=(4, 6, 8), full=8):
+    out, paper = {}, {}
+    for f in lengths:
+        sec = f * 0.5
+        train = {} if f == full else dict(fut_len=f, max_age=min(7, f - 1))
+        out["full" if f == full else f"fut{f}"] = (train, {f"{sec:g} s": dict(extension=False),
+                                                          f"{sec:g} s + Ext": {}})
+        for (a, p, i), lab in zip(PAPER.get(sec, ()), (f"{sec:g} s", f"{sec:g} s + Ext")):
+            paper[lab] = dict(amota=a, amotp=p, ids=i)
+    return out, paper
+
+
+if __name__ == "__main__":
+    tiny = "--tiny" in sys.argv
+    if tiny:
+        sys.argv.remove("--tiny")
+    v, paper = variants((2, 3, 4), full=4) if tiny else variants()
+    sys.exit(common.variant_main("prediction_length", __doc__, v, paper))

@@ -1,0 +1,81 @@
+"""experiments/common.py: the experiment runner adds nothing to what `pfjax track` + `pfjax eval` give."""
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "experiments"))
+import common  # noqa: E402
+
+# A random model's scores are ~0.01: birth and emit everything so the metrics are not all empty.
+CONFIG = "tiny:record_threshold=0.0,output_threshold=0.0"
+
+
+def _same(a, b):
+    if isinstance(a, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, float) and math.isnan(a):
+        return isinstance(b, float) and math.isnan(b)
+    if isinstance(a, float):
+        return a == pytest.approx(b, rel=1e-9, abs=1e-12)
+    return a == b
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    """A training-run layout (config.json + checkpoints/7/params) holding a random tiny model.
+    models.init of plain "tiny" (the compile other tests share); CONFIG differs in tracker fields only."""
+    import jax
+    import orbax.checkpoint as ocp
+
+    from pfjax import models
+
+    params = models.init(jax.random.PRNGKey(0), common.make_config("tiny"))
+    run = tmp_path_factory.mktemp("run")
+    (run / "config.json").write_text(json.dumps(dict(config_name=CONFIG, config=dict(name="tiny"))))
+    ckpt = ocp.StandardCheckpointer()
+    ckpt.save((run / "checkpoints" / "7" / "params").absolute(), params)
+    ckpt.wait_until_finished()
+    return run, params
+
+
+def test_evaluate_model_equals_pfjax_track_and_eval(tiny_world, run_dir, tmp_path, capsys):
+    from pfjax import cli
+
+    root, version = tiny_world
+    run, _ = run_dir
+    ours = tmp_path / "ours.json"
+    s = common.evaluate_model(run, None, root, version, "val", out_json=ours, progress=False, return_outputs=True)
+    assert s["step"] == 7 and s["config"]["tracker"]["record_threshold"] == 0.0   # the recorded config
+    assert s["num_boxes"] > 0 and len(s["_outputs"]) == len(s["_scenes"]) == 2
+    # Same submission as the tracker CLI on the same checkpoint.
+    theirs = tmp_path / "theirs.json"
+    assert cli.main(["track", "--checkpoint", str(run), "--config", CONFIG, "--dataroot", str(root),
+                     "--version", version, "--split", "val", "--out", str(theirs), "--no-progress"]) == 0
+    assert json.loads(ours.read_text())["results"] == json.loads(theirs.read_text())["results"]
+    # Same metrics as `pfjax eval` on that file.
+    capsys.readouterr()
+    assert cli.main(["eval", "--dataroot", str(root), "--version", version, "--split", "val",
+                     "--results", str(ours), "--json"]) == 0
+    ref = json.loads(capsys.readouterr().out)
+    keys = [k for k in ref if k not in ("eval_time", "meta")]
+    assert {"amota", "amotp", "ids", "label_metrics"} <= set(keys)
+    assert all(_same(s[k], ref[k]) for k in keys), [k for k in keys if not _same(s[k], ref[k])]
+    # The scene cache: another config of the same image size reuses the loaded scenes.
+    assert common.load_split(root, version, "val", common.make_config("tiny")) is s["_scenes"]
+
+
+def test_load_model_prunes_inference_time_switches(run_dir):
+    """A run's params are read with its recorded config; prediction=False drops the motion head."""
+    import jax
+
+    run, params = run_dir
+    assert common.recorded_config(run / "checkpoints" / "7") == CONFIG
+    same, step = common.load_model(run, common.make_config(CONFIG))
+    assert step == 7
+    assert all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(same), jax.tree.leaves(params)))
+    velo, _ = common.load_model(run, common.make_config(CONFIG, dict(prediction=False)))
+    assert "motion_head" in params and set(velo) == set(params) - {"motion_head"}
