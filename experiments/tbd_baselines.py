@@ -15,10 +15,23 @@ nuScenes val's 150: compare them between rows, not with the paper's column.
 
     nice -n 19 python experiments/tbd_baselines.py --checkpoint /work/runs/f1 [--pftrack pftrack_val_s2.json]
 
-Result (f1 checkpoint step 100 of 1800, mid-training; 2-core CPU shared with a training run,
-filled in below by the run that produced experiments/results/tbd_baselines.md):
+Result (2026-12-13, 2-vCPU x86_64 CPU box shared with other jobs, wall 632 s: detection 156 s for
+560 frames, baselines 403 s; f1 checkpoint step 1389 of 1800, training interrupted there):
+detections mAP 0.0047, NDS 0.032 (AP car 0.025, pedestrian 0.022, others 0); max score ~0.36, so
+every threshold >= 0.4 keeps nothing, and AMOTA is 0 at every threshold (MOTAR < 0: FP >> TP), so
+tuning falls back to the lowest threshold.
 
-RESULT_TABLE
+| tracker | paper analogue | threshold (tuned) | AMOTA | AMOTP | RECALL | MOTA | IDS | paper AMOTA | paper IDS |
+|---|---|---|---|---|---|---|---|---|---|
+| kalman | AB3DMOT | 0.00 | 0.000 | 1.981 | 8.8% | 0.000 | 1285 | 0.329 | 2677 |
+| greedy | CenterPoint | 0.00 | 0.000 | 1.968 | 10.5% | 0.000 | 1222 | 0.383 | 3082 |
+| simpletrack | SimpleTrack | 0.00 | 0.000 | 1.974 | 8.7% | 0.000 | 915 | 0.402 | 2053 |
+
+Ceiling (GT boxes with >= 1 LiDAR/radar point as detections, score 0.9, threshold 0.5, val_s2 val):
+GT ids 1.000; greedy 0.946, kalman 0.924, simpletrack 0.937 (max_age 2-3 loses ids across the
+world's occlusion gaps, whose GT boxes the devkit interpolates back in: 810 boxes, 677 of them
+pedestrians). Feeding every annotation instead (zero-point boxes too, as tests/test_baselines.py
+does) caps even GT ids at 0.916: the devkit drops zero-point GT, so those boxes are false positives.
 """
 from __future__ import annotations
 

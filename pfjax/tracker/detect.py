@@ -14,9 +14,10 @@ outputs"): ``boxes [K,10]`` box code, ``scores``, ``labels`` (argmax class), ``i
 ``timestamp`` are not read (an empty state has nothing to propagate), so the order of the frames
 does not matter and any batch of frames (one scene or several) can go in one call.
 
-``lax.scan`` over the frames (one frame's activations live at a time) measured as fast as
-``vmap`` (one batched forward) on ``cpu_default`` and uses far less memory; ``mode="vmap"`` is
-kept for comparison.
+``lax.scan`` over the frames (default: one frame's activations live at a time) and ``vmap`` (one
+batched forward, ``mode="vmap"``) ran within noise of each other on ``cpu_default`` (2-core CPU
+shared with a training run; T=4: 0.23 vs 0.25 s/frame, T=8: 0.11-0.20 vs 0.09-0.14 s/frame over
+two runs); scan keeps memory flat in T.
 """
 from __future__ import annotations
 
