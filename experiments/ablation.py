@@ -23,15 +23,25 @@ velocity forecasts; the paper's "Velo Prop" (0.382 / 192) trained the motion hea
 by velocity, which pfjax does not model, so it is only comparable in spirit. The f1 params are
 pruned to each variant's modules before ``--init`` (``pfjax train --init`` wants the exact tree).
 
-    # real runs (the lead; ~3 s/step on this CPU -> ~8 min per 150-step variant plus eval):
+    # real runs (the lead; f3 takes ~12 s/step on this CPU -> ~30 min per 150-step variant plus eval):
     nice -n 19 python experiments/ablation.py --f1 /work/runs/f1 --runs-dir /work/runs/variants --steps 150
     nice -n 19 python experiments/ablation.py --eval-only --steps 150          # re-evaluate existing runs
-    # smoke test on a tiny world (see tests/conftest.py / pfjax world):
-    python experiments/ablation.py --base tiny_f3 --f1 /tmp/tw_runs/f1 --runs-dir /tmp/tw_runs/v --steps 2 \
-        --dataroot /tmp/tw --eval-dataroot /tmp/tw --out-dir /tmp/tw_results
+    # a weak model whose scores stay under record_threshold (0.4) emits nothing; for a diagnostic:
+    nice -n 19 python experiments/ablation.py --eval-only --steps 150 --eval-overrides record_threshold=0.3
 
 Writes experiments/results/ablation.{json,md}. Paper (nuScenes val, PF-Track-S) beside each row.
 Result: not run yet at full length (the lead runs it when the CPU is free).
+
+Smoke test, 2026-12-13, 2-vCPU Xeon box (shared): every run of this table trains 2 steps of
+``tiny_f3`` + its overrides from a 2-step tiny_f1 run and evaluates end to end on a tiny world
+(``pfjax world --out /tmp/tw --scenes 2 --val-scenes 2 --samples 8 --resolution 200x112 --seed 5``):
+
+    python experiments/ablation.py --base tiny_f3 --f1 /tmp/tw_runs/f1 --runs-dir /tmp/tw_runs/v \
+        --steps 2 --dataroot /tmp/tw --eval-dataroot /tmp/tw --out-dir /tmp/tw_results
+
+(47 min wall, 5 trainings of ~6-10 min each (compiles, on a CPU shared with two other jobs).)
+A 2-step tiny model emits no box above 0.4, so its metrics are all 0; with ``--eval-only
+--eval-overrides record_threshold=0.0,output_threshold=0.0`` the same runs emit boxes.
 """
 import sys
 from pathlib import Path

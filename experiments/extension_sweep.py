@@ -16,7 +16,27 @@ appendix picks 4 frames (2.0 s) for the small-res model, the released code 7 (PF
 
 Writes experiments/results/extension_sweep.{json,md}.
 
-Result (2-vCPU Xeon CPU box, see results/extension_sweep.md for the latest run): filled in below.
+Result, 2026-12-13, 2-vCPU Intel Xeon CPU box (shared with a training run), 37 min wall: the stage-f1
+DETECTOR at step 1389 (a copy of /work/runs/f1/checkpoints/1389; f1 never trained tracking, and its
+refined scores never reach 0.4 -- max 0.356 -- so with the default record_threshold nothing is born
+and every row is empty; this run lowers it):
+
+    nice -n 19 python experiments/extension_sweep.py --checkpoint /tmp/f1_1389 --config "f1:record_threshold=0.3"
+
+| setting | max extended frames | AMOTA | AMOTP | RECALL | MOTA | IDS | boxes |
+|---|---|---|---|---|---|---|---|
+| max_age=0 | 0 | 0.000 | 2.000 | 0.000 | 0.000 | 0 | 28225 |
+| max_age=1 | 0 | 0.000 | 2.000 | 0.000 | 0.000 | 0 | 28225 |
+| max_age=2 | 1 | 0.000 | 1.995 | 0.036 | 0.000 | 535 | 24578 |
+| max_age=3 | 2 | 0.000 | 1.993 | 0.033 | 0.000 | 359 | 21884 |
+| max_age=4 | 3 | 0.000 | 1.990 | 0.033 | 0.000 | 255 | 20035 |
+| max_age=5 | 4 | 0.000 | 1.990 | 0.031 | 0.000 | 195 | 18941 |
+| max_age=6 | 5 | 0.000 | 1.988 | 0.034 | 0.000 | 182 | 18643 |
+| max_age=7 | 6 | 0.000 | 1.990 | 0.029 | 0.000 | 139 | 18029 |
+| extension=False | 0 | 0.000 | 2.000 | 0.000 | 0.000 | 0 | 27371 |
+
+AMOTA is 0 everywhere (a detector, not a tracker); IDS falls monotonically with the extension
+length as in the paper. max_age 0 and 1 are identical, as they must be. Rerun on /work/runs/f3.
 """
 import sys
 from pathlib import Path

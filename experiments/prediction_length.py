@@ -15,6 +15,17 @@ the fut_len=8 run is the full model (run "full", shared with ablation.py and att
 
 Writes experiments/results/prediction_length.{json,md}. Paper (PF-Track-S) beside each row.
 Result: not run yet at full length (the lead runs it when the CPU is free).
+
+Smoke test, 2026-12-13, 2-vCPU Xeon box (shared): every run of this table trains 2 steps of
+``tiny_f3`` + its overrides from a 2-step tiny_f1 run and evaluates end to end on a tiny world
+(``pfjax world --out /tmp/tw --scenes 2 --val-scenes 2 --samples 8 --resolution 200x112 --seed 5``):
+
+    python experiments/prediction_length.py --tiny --base tiny_f3 --f1 /tmp/tw_runs/f1 \
+        --runs-dir /tmp/tw_runs/v --steps 2 --dataroot /tmp/tw --eval-dataroot /tmp/tw --out-dir /tmp/tw_results
+
+(10 min wall, 2 trainings ("full" reused).)
+A 2-step tiny model emits no box above 0.4, so its metrics are all 0; with ``--eval-only
+--eval-overrides record_threshold=0.0,output_threshold=0.0`` the same runs emit boxes.
 """
 import sys
 from pathlib import Path

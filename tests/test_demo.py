@@ -121,7 +121,9 @@ def test_load_model_resolution(tmp_path, shipped, monkeypatch):
         load_model()
 
     params = _tiny_params(seed=5)
-    ocp.StandardCheckpointer().save((tmp_path / "run" / "params").absolute(), params)
+    ckptr = ocp.StandardCheckpointer()
+    ckptr.save((tmp_path / "run" / "params").absolute(), params)
+    ckptr.wait_until_finished()  # the save is asynchronous
     m = load_model(tmp_path / "run", "tiny")
     assert all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(params), jax.tree.leaves(m.params)))
 
