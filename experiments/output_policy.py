@@ -13,7 +13,24 @@ With emit_extended=False every emitted box is a birth or a confident track, i.e.
 
 Writes experiments/results/output_policy.{json,md} (the best AMOTA is named under the table).
 
-Result (2-vCPU Xeon CPU box, see results/output_policy.md for the latest run): filled in below.
+Result, 2026-12-13, 2-vCPU Intel Xeon CPU box (shared with a training run), 5.5 min wall: the stage-f1
+DETECTOR at step 1389 (a copy of /work/runs/f1/checkpoints/1389) with record_threshold lowered to 0.3
+(its scores never reach 0.4, see extension_sweep.py), so here the emit_extended=False rows are
+equal for output_threshold <= 0.3 and the 0.4 rows are empty:
+
+    nice -n 19 python experiments/output_policy.py --checkpoint /tmp/f1_1389 --config "f1:record_threshold=0.3"
+
+| emit_extended | output_threshold | AMOTA | AMOTP | RECALL | MOTA | IDS | boxes |
+|---|---|---|---|---|---|---|---|
+| True | 0.200 | 0.000 | 1.990 | 0.029 | 0.000 | 139 | 18029 |
+| True | 0.300 | 0.000 | 2.000 | 0.000 | 0.000 | 0 | 5334 |
+| True | 0.400 | 0.000 | 2.000 | 0.000 | 0.000 | 0 | 0 |
+| False | 0.200 | 0.000 | 2.000 | 0.000 | 0.000 | 0 | 5334 |
+| False | 0.300 | 0.000 | 2.000 | 0.000 | 0.000 | 0 | 5334 |
+| False | 0.400 | 0.000 | 2.000 | 0.000 | 0.000 | 0 | 0 |
+
+No winner: AMOTA is 0 in every row (f1 is a detector, not a tracker). Answer the §5 question with
+the rerun on /work/runs/f3.
 """
 import sys
 from pathlib import Path
