@@ -29,6 +29,17 @@ CONFIG_FILE = "config.json"
 PARAMS_FILE = "params.msgpack"
 
 
+def tree_mismatch(want: dict, got: dict):
+    """{param path: shape} of the model vs of a file -> the first difference in words, or None."""
+    if want == got:
+        return None
+    missing = sorted(set(want) - set(got))
+    bad = sorted(k for k in set(want) & set(got) if want[k] != got[k])
+    return (f"parameter {missing[0]} missing" if missing else
+            f"parameter {bad[0]} has shape {got[bad[0]]}, model needs {want[bad[0]]}" if bad else
+            f"unexpected parameter {sorted(set(got) - set(want))[0]}")
+
+
 def is_model_dir(path) -> bool:
     """True when ``path`` is a folder holding the shipped format (both files)."""
     path = Path(path)
@@ -107,12 +118,8 @@ def load_model_dir(path, abstract_params):
                            file=str(f)) from None
     want_tree = serialization.to_state_dict(abstract_params)
     want, got = _shapes(want_tree), _shapes(raw)
-    if want != got:
-        missing = sorted(set(want) - set(got))
-        bad = sorted(k for k in set(want) & set(got) if want[k] != got[k])
-        what = (f"parameter {missing[0]} missing" if missing else
-                f"parameter {bad[0]} has shape {got[bad[0]]}, model needs {want[bad[0]]}" if bad else
-                f"unexpected parameter {sorted(set(got) - set(want))[0]}")
+    what = tree_mismatch(want, got)
+    if what:
         raise DatasetError(f"shipped model incompatible with this model config ({what})", file=str(f))
     dtypes = {jax.tree_util.keystr(k): np.dtype(v.dtype) for k, v in jax.tree_util.tree_leaves_with_path(want_tree)}
     raw = jax.tree_util.tree_map_with_path(

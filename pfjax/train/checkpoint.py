@@ -19,6 +19,7 @@ import numpy as np
 import orbax.checkpoint as ocp
 
 from pfjax.errors import DatasetError
+from pfjax.models.export import tree_mismatch
 
 
 def _state_items(state):
@@ -104,12 +105,8 @@ def load_params(path, abstract_params):
     want = {jax.tree_util.keystr(k): tuple(v.shape) for k, v in jax.tree_util.tree_leaves_with_path(abstract_params)}
     got = {jax.tree_util.keystr(k): tuple(getattr(v, "shape", ()) or ()) for k, v in
            jax.tree_util.tree_leaves_with_path(meta)}
-    if want != got:
-        missing = sorted(set(want) - set(got))
-        bad = sorted(k for k in set(want) & set(got) if want[k] != got[k])
-        what = (f"parameter {missing[0]} missing" if missing else
-                f"parameter {bad[0]} has shape {got[bad[0]]}, model needs {want[bad[0]]}" if bad else
-                f"unexpected parameter {sorted(set(got) - set(want))[0]}")
+    what = tree_mismatch(want, got)
+    if what:
         raise DatasetError(f"--init: checkpoint incompatible with this model config ({what})", file=str(pdir))
     restored = ocp.StandardCheckpointer().restore(pdir, abstract_params)
     return jax.tree.map(lambda x: np.asarray(x), restored)
