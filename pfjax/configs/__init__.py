@@ -49,6 +49,9 @@ def cpu_default() -> Config:
     matmuls far closer to peak than small convolutions. The decoder (150 + 96 queries x
     1056 keys, 3 layers, ~1 GFLOP) is the rest of the budget; 150 queries and 96 slots are
     >2x the objects a synthetic (or nuScenes) frame holds in range. Trains in hours on CPU.
+    The backbone starts from random weights (none pretrained exist here), so it gets the full
+    learning rate in f1 and the auxiliary 2-D head (``aux_2d``, pfjax.train.aux2d) supervises its
+    features; without both, 1389 f1 steps left a classifier that ignored the images.
     """
     return Config(
         name="cpu_default",
@@ -56,7 +59,7 @@ def cpu_default() -> Config:
             num_cameras=6, image_size=(352, 128), embed_dim=128, num_heads=4, ffn_dim=512,
             dropout=0.1, num_decoder_layers=3, num_queries=150, depth_bins=32, hist_len=3,
             fut_len=8, num_cross_frame_layers=1, num_cross_object_layers=1, num_motion_layers=1,
-            motion_dim=64, motion_ffn_dim=256,
+            motion_dim=64, motion_ffn_dim=256, aux_2d=True,
             backbone=BackboneConfig(name="small_cnn", widths=(32, 64, 128), blocks=(0, 1, 1),
                                     out_channels=128),
         ),
@@ -110,16 +113,17 @@ def _stage(base, stage: str, **train) -> Config:
 
 def f1() -> Config:
     """CPU default detector stage: cpu_default model, 1-frame clips, B=2, 1800 steps at lr 4e-4
-    (warmup 200), 128 GT slots (synthetic frames hold up to ~100 boxes in range)."""
-    return _stage(cpu_default, "f1", batch_size=2, total_steps=1800, lr=4e-4, warmup_steps=200,
+    (warmup 200), backbone at the full lr (it is trained from scratch), 128 GT slots (synthetic
+    frames hold up to ~100 boxes in range)."""
+    return _stage(cpu_default, "f1", batch_size=2, total_steps=1800, lr=4e-4, warmup_steps=200, backbone_lr_mult=1.0,
                   resize_range=(1.0, 1.1), gt_capacity=128, checkpoint_every=100)
 
 
 def f3() -> Config:
-    """CPU default tracker stage: cpu_default model, 3-frame clips, B=2, 300 steps at lr 2e-4
-    (warmup 30), 128 GT slots, --init f1."""
-    return _stage(cpu_default, "f3", batch_size=2, total_steps=300, lr=2e-4, warmup_steps=30,
-                  resize_range=(1.0, 1.1), gt_capacity=128, checkpoint_every=50)
+    """CPU default tracker stage: cpu_default model, 3-frame clips, B=2, 150 steps at lr 2e-4
+    (warmup 15), 128 GT slots, --init f1."""
+    return _stage(cpu_default, "f3", batch_size=2, total_steps=150, lr=2e-4, warmup_steps=15,
+                  resize_range=(1.0, 1.1), gt_capacity=128, checkpoint_every=25)
 
 
 def _tiny_train(stage: str) -> Config:

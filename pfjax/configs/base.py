@@ -69,6 +69,11 @@ class ModelConfig(_Replace):
     motion_dim: int = 0                # width of the motion head (0 = embed_dim)
     motion_ffn_dim: int = 0            # its FFN width (0 = ffn_dim)
     frame_dt: float = 0.5              # s between keyframes (2 Hz), for velocity propagation
+    # pfjax option, not in the paper: a per-token 2-D head on the camera features (class of the
+    # front-most GT box whose projection covers the token + log depth of its centre), trained by
+    # pfjax.train.aux2d, as Focal-PETR / StreamPETR supervise image features. For backbones trained
+    # from scratch (no pretrained weights exist here); unused at inference.
+    aux_2d: bool = False
     backbone: BackboneConfig = BackboneConfig()
 
 
@@ -112,6 +117,7 @@ class TrainConfig(_Replace):
     focal_alpha: float = 0.25
     focal_gamma: float = 2.0
     motion_weight: float = 0.5         # lambda_f
+    aux_2d_weight: float = 1.0         # auxiliary 2-D loss (only with model.aux_2d)
     # Augmentation, one per clip (§6).
     resize_range: tuple = (1.0, 1.0)   # random scale of the loader's image before the crop
     gridmask_prob: float = 0.0         # GridMask probability (paper 0.7)

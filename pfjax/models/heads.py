@@ -69,3 +69,18 @@ def decode_box(reg, ref, pc_range):
 def box_ref(box, pc_range):
     """box code [..., 10] -> normalised centre [..., 3] (the reference point it implies)."""
     return normalize_centre(box[..., CENTRE], pc_range)
+
+
+class Aux2DHead(nn.Module):
+    """Per-token Linear(C -> num_classes + 1): class logits (bias prior 0.01) and log depth
+    (bias log 20 m). The auxiliary 2-D head of ``model.aux_2d`` (pfjax.train.aux2d)."""
+    num_classes: int
+
+    @nn.compact
+    def __call__(self, x):
+        prior = -math.log((1 - 0.01) / 0.01)
+
+        def bias(key, shape, dtype=jnp.float32):
+            return jnp.concatenate([jnp.full((self.num_classes,), prior), jnp.full((1,), math.log(20.0))]).astype(dtype)
+        return nn.Dense(self.num_classes + 1, bias_init=bias, name="out")(x)
+

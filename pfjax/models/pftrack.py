@@ -15,7 +15,7 @@ from flax import struct
 from pfjax.models.backbone import make_backbone, normalize_images
 from pfjax.models.decoder import PETRDecoder
 from pfjax.models.future_reasoning import MotionHead
-from pfjax.models.heads import ClsHead, RegHead, box_ref, decode_box
+from pfjax.models.heads import Aux2DHead, ClsHead, RegHead, box_ref, decode_box
 from pfjax.models.past_reasoning import CrossFrameAttention, CrossObjectAttention, TrackRefinement
 from pfjax.models.petr import PositionEmbedding3D, QueryPositionEmbedding
 
@@ -35,6 +35,7 @@ class FrameOutputs:
     queue_feat: jax.Array       # [Q, H, C] query queue after this frame (current last, detached)
     queue_mask: jax.Array       # [Q, H] bool, real history entries
     valid: jax.Array            # [Q] bool, query exists (fresh queries always; slots if live)
+    image_logits: jax.Array = None  # [N, h, w, 10 + 1] auxiliary 2-D head (model.aux_2d): class logits, log depth
 
     @property
     def scores(self):
@@ -69,6 +70,8 @@ class PFTrack(nn.Module):
                                                                c.num_cross_object_layers)
         if c.track_refinement:
             self.track_refinement = TrackRefinement(C, c.num_classes, tuple(c.pc_range))
+        if c.aux_2d:
+            self.aux_2d_head = Aux2DHead(c.num_classes)
         if c.prediction:
             md = c.motion_dim or C
             self.motion_head = MotionHead(md, max(1, min(c.num_heads, md // 8)), c.motion_ffn_dim or c.ffn_dim,
@@ -124,7 +127,8 @@ class PFTrack(nn.Module):
             cls_logits=logits, boxes=boxes, refined_logits=r_logits, refined_boxes=r_boxes,
             motion=motion, decoded_features=decoded, features=f, query_ref=ref,
             refined_ref=jnp.clip(box_ref(r_boxes, pc), 0.0, 1.0), queue_feat=queue,
-            queue_mask=queue_mask, valid=valid)
+            queue_mask=queue_mask, valid=valid,
+            image_logits=self.aux_2d_head(fmap) if c.aux_2d else None)
 
 
 def dummy_track_inputs(cfg):

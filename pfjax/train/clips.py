@@ -10,7 +10,7 @@ run sees exactly the batches an uninterrupted run would::
 
 A clip (one element of the batch) is the dict ``{"frames": {images [L,N,H,W,3] uint8,
 lidar2img [L,N,4,4], prev2cur [L,4,4], timestamp [L]}, "targets": {gt_boxes [L,G,10],
-gt_labels [L,G], gt_ids [L,G], gt_mask [L,G], gt_future [L,G,F,2], gt_future_mask [L,G,F]}}``.
+gt_labels [L,G], gt_ids [L,G], gt_mask [L,G], gt_future [L,G,F,2], gt_future_mask [L,G,F], gt_num_lidar_pts [L,G]}}``.
 """
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ import dataclasses
 
 import numpy as np
 
-TARGET_KEYS = ("gt_boxes", "gt_labels", "gt_ids", "gt_mask", "gt_future", "gt_future_mask")
+TARGET_KEYS = ("gt_boxes", "gt_labels", "gt_ids", "gt_mask", "gt_future", "gt_future_mask", "gt_num_lidar_pts")
 
 
 def clip_index(scenes, clip_len: int):
@@ -128,7 +128,7 @@ class ClipSampler:
         ts = (sc.timestamp[frames] - sc.timestamp[0]).astype(np.float32)
         g, f = self.num_gt, self.fut_len
         fill = {"gt_boxes": 0.0, "gt_labels": -1, "gt_ids": -1, "gt_mask": False, "gt_future": 0.0,
-                "gt_future_mask": False}
+                "gt_future_mask": False, "gt_num_lidar_pts": 0}
         targets = {}
         for k in TARGET_KEYS:
             x = _pad(np.asarray(getattr(sc, k))[frames], g, 1, fill[k])

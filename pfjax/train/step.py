@@ -7,7 +7,8 @@ track state, ``vmap`` over the B clips of a batch, AdamW update, jitted with don
 
 Per frame the loss is: every decoder layer focal + L1 (per-layer matching of fresh queries,
 tracks keep their GT), the same on the refined outputs (last layer's assignment), and the
-motion L1 on GT per-step displacements. Frames are summed, clips averaged. Gradients flow
+motion L1 on GT per-step displacements (+ the auxiliary 2-D term of pfjax.train.aux2d when
+``model.aux_2d``). Frames are summed, clips averaged. Gradients flow
 across frames through the track features and reference points; the query queue and the
 motion used for propagation are detached.
 """
@@ -20,7 +21,7 @@ from flax import struct
 
 from pfjax.train import assignment, losses
 
-LOSS_TERMS = ("layers_cls", "layers_l1", "refined_cls", "refined_l1", "motion")
+LOSS_TERMS = ("layers_cls", "layers_l1", "refined_cls", "refined_l1", "motion", "aux_2d")
 
 
 @struct.dataclass
@@ -46,8 +47,9 @@ def init_train_state(cfg, rng, tx, *, params=None, model=None) -> TrainState:
                       rng=jax.random.key_data(base))
 
 
-def frame_loss(outputs, live, slot_gt, targets, cfg):
-    """One frame -> (dict of loss terms, refined_index [Q], num_pos)."""
+def frame_loss(outputs, live, slot_gt, targets, cfg, lidar2img=None):
+    """One frame -> (dict of loss terms, refined_index [Q], num_pos). ``lidar2img`` [N, 4, 4] is
+    needed only for the auxiliary 2-D term (``model.aux_2d``)."""
     t = cfg.train
     m = cfg.model.num_queries
     layer_index, refined_index = assignment.assign(outputs, live, slot_gt, targets, num_queries=m,
@@ -63,8 +65,17 @@ def frame_loss(outputs, live, slot_gt, targets, cfg):
     motion = losses.motion_loss(motion=outputs.motion, gt_index=refined_index, gt_boxes=targets["gt_boxes"],
                                 gt_future=targets["gt_future"], gt_future_mask=targets["gt_future_mask"],
                                 query_mask=outputs.valid, weight=t.motion_weight)
+    aux = jnp.zeros((), jnp.float32)
+    if cfg.model.aux_2d and t.aux_2d_weight > 0:
+        from pfjax.train.aux2d import aux_2d_loss, aux_2d_targets
+        _, h, w, _ = outputs.image_logits.shape
+        labels, depth = aux_2d_targets(gt_boxes=targets["gt_boxes"], gt_labels=targets["gt_labels"],
+                                       gt_mask=targets["gt_mask"] & (targets["gt_num_lidar_pts"] > 0),
+                                       lidar2img=lidar2img, h=h, w=w, stride=cfg.model.stride)
+        aux = t.aux_2d_weight * aux_2d_loss(outputs.image_logits, labels, depth,
+                                            alpha=t.focal_alpha, gamma=t.focal_gamma)
     terms = dict(layers_cls=per_layer["cls"].sum(), layers_l1=per_layer["l1"].sum(),
-                 refined_cls=refined["cls"], refined_l1=refined["l1"], motion=motion)
+                 refined_cls=refined["cls"], refined_l1=refined["l1"], motion=motion, aux_2d=aux)
     return terms, refined_index, refined["num_pos"]
 
 
@@ -85,7 +96,7 @@ def clip_loss(params, cfg, clip, rng, *, model=None):
         state = propagate(cfg, state, frame)
         outputs, _ = model.frame_forward(params, cfg, state, frame, train=True,
                                          rng=jax.random.fold_in(rng, t))
-        terms, refined_index, num_pos = frame_loss(outputs, state.live, slot_gt, targets, cfg)
+        terms, refined_index, num_pos = frame_loss(outputs, state.live, slot_gt, targets, cfg, frame["lidar2img"])
         num_tracks = state.live.sum()
         state, slot_gt = assignment.next_state(cfg, state, outputs, refined_index, targets["gt_ids"])
         # Centre error of every matched refined box (metrics; the learning test's criterion).
