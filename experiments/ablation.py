@@ -20,8 +20,8 @@ Pred = ``prediction`` (motion head; off: queries propagate by the decoded veloci
 so +Pred and +Pred+Ext are one trained model evaluated twice, as are "all" and "all without
 Ext" (the paper's 0.391 / 471 row of its other tables). "+QR+TR+Ext" extends along constant-
 velocity forecasts; the paper's "Velo Prop" (0.382 / 192) trained the motion head but propagated
-by velocity, which pfjax does not model, so it is only comparable in spirit. The f1 params are
-pruned to each variant's modules before ``--init`` (``pfjax train --init`` wants the exact tree).
+by velocity, which pfjax does not model, so it is only comparable in spirit. Each variant starts from
+the f1 params its modules share (``pfjax train --init`` reads the common arrays).
 
     # real runs (the lead; f3 takes ~12 s/step on this CPU -> ~30 min per 150-step variant plus eval):
     nice -n 19 python experiments/ablation.py --f1 /work/runs/f1 --runs-dir /work/runs/variants --steps 150

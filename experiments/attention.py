@@ -12,8 +12,8 @@ no_cross_frame    cross_frame=False                           cross-object only
 no_qr             query_refinement=False                      none (TR and Pred stay on)
 ================  ==========================================  =================================
 
-The paper has no "none" row (its ablation's QR-off rows also drop TR). The f1 params are
-pruned to each variant's modules before ``--init``. "full" is shared with ablation.py.
+The paper has no "none" row (its ablation's QR-off rows also drop TR). Each variant starts from
+the f1 params its modules share. "full" is shared with ablation.py.
 
     nice -n 19 python experiments/attention.py --f1 /work/runs/f1 --runs-dir /work/runs/variants --steps 150
     nice -n 19 python experiments/attention.py --eval-only --steps 150

@@ -294,34 +294,6 @@ def config_string(base, overrides: dict) -> str:
     return base + (":" + ",".join(f"{k}={v}" for k, v in overrides.items()) if overrides else "")
 
 
-def prepare_init(f1, cfg, out: Path) -> Path:
-    """``pfjax train --init`` needs a checkpoint with exactly the variant's parameter tree: a
-    variant without some modules (QR/TR/motion head off) gets the f1 parameters pruned to its
-    tree, saved as OUT/params (orbax, redone when f1 changes); otherwise f1 itself."""
-    import shutil
-
-    import jax
-    import orbax.checkpoint as ocp
-
-    from pfjax.train.checkpoint import load_params
-
-    f1_cfg = make_config(recorded_config(f1) or "f1")
-    want = abstract_params(cfg)
-    if jax.tree_util.tree_structure(want) == jax.tree_util.tree_structure(abstract_params(f1_cfg)):
-        return Path(f1)
-    source = str(resolve_checkpoint(f1).resolve())
-    if (out / "source").is_file() and (out / "source").read_text() != source:
-        shutil.rmtree(out)
-    if not (out / "params").is_dir():
-        pruned = _prune(load_params(f1, abstract_params(f1_cfg)), want)
-        out.mkdir(parents=True, exist_ok=True)
-        ckpt = ocp.StandardCheckpointer()
-        ckpt.save((out / "params").absolute(), pruned)
-        ckpt.wait_until_finished()
-        (out / "source").write_text(source)
-    return out
-
-
 def train_variant(name, overrides, *, base, steps, f1, runs_dir, dataroot, version) -> Path:
     """Train RUNS/NAME (stage f3 + overrides, ``total_steps=steps``) from f1 unless it already has
     checkpoint ``steps``; rerunning resumes from its latest checkpoint. Log: RUNS/NAME.log."""
@@ -334,9 +306,8 @@ def train_variant(name, overrides, *, base, steps, f1, runs_dir, dataroot, versi
     rec = recorded_config(workdir) if workdir.exists() else None
     if rec and rec != cfg_name:
         print(f"[{name}] warning: existing run was {rec!r}; resuming it as {cfg_name!r}", file=sys.stderr)
-    init = prepare_init(f1, make_config(cfg_name), runs_dir / f"{name}.init")
     cmd = ["pfjax", "train", "--config", cfg_name, "--dataroot", str(dataroot), "--version", version,
-           "--workdir", str(workdir), "--init", str(init), "--no-progress"]
+           "--workdir", str(workdir), "--init", str(f1), "--no-progress"]
     print(f"[{name}] {' '.join(cmd)}  (log: {runs_dir / name}.log)", file=sys.stderr)
     t0 = time.time()
     runs_dir.mkdir(parents=True, exist_ok=True)

@@ -198,3 +198,39 @@ def test_next_state_writes_matched_queries_with_tracker_pieces():
     i = int(np.flatnonzero(np.asarray(slot_gt) == 40)[0])
     np.testing.assert_allclose(state.feat[i], out.features[2])
     assert int(state.frame_index) == 1
+
+
+def test_init_from_a_checkpoint_with_other_modules_reads_the_common_arrays(tmp_path):
+    """``pfjax train --init``: a checkpoint without the motion head initialises a model with one
+    (head from ``fill``), and one with it initialises a model without (head left out)."""
+    import jax
+    import numpy as np
+    import orbax.checkpoint as ocp
+    from flax.traverse_util import flatten_dict
+
+    from pfjax import models
+    from pfjax.configs import get_config, override
+    from pfjax.errors import DatasetError
+    from pfjax.train.checkpoint import load_params
+
+    full, small = get_config("tiny"), override(get_config("tiny"), prediction=False)
+    p_full, p_small = models.init(jax.random.PRNGKey(1), full), models.init(jax.random.PRNGKey(2), small)
+    ck = ocp.StandardCheckpointer()
+    ck.save((tmp_path / "small" / "params").absolute(), p_small)
+    ck.wait_until_finished()
+    lines = []
+    got = flatten_dict(load_params(tmp_path / "small", p_full, fill=p_full, log=lines.append))
+    want_small, want_full = flatten_dict(jax.device_get(p_small)), flatten_dict(jax.device_get(p_full))
+    assert set(got) == set(want_full)
+    for k, v in got.items():
+        np.testing.assert_array_equal(v, want_small[k] if k in want_small else want_full[k])
+    assert any(k[0] == "motion_head" for k in got) and not any(k[0] == "motion_head" for k in want_small)
+    assert len(lines) == 1 and "freshly initialised" in lines[0] and "motion_head" in lines[0]
+    with pytest.raises(DatasetError, match="motion_head"):        # exact tree asked: refused
+        load_params(tmp_path / "small", p_full)
+    ck.save((tmp_path / "full" / "params").absolute(), p_full)
+    ck.wait_until_finished()
+    got = flatten_dict(load_params(tmp_path / "full", p_small, fill=p_small, log=lines.append))
+    assert set(got) == set(want_small) and "unused" in lines[-1]
+    for k, v in got.items():
+        np.testing.assert_array_equal(v, want_full[k])

@@ -92,9 +92,16 @@ def _params_dir(path: Path) -> Path:
     raise DatasetError("--init: no checkpoint found", file=str(path))
 
 
-def load_params(path, abstract_params):
+def load_params(path, abstract_params, *, fill=None, log=None):
     """Params of another run (e.g. the f1 detector for f3) -> pytree like ``abstract_params``.
-    A checkpoint whose parameter tree or shapes differ raises DatasetError (one line)."""
+
+    Without ``fill`` the checkpoint must hold exactly this tree. With ``fill`` (freshly initialised
+    params of this model) it may hold a sub- or super-set: arrays both have are read, arrays only this
+    model has come from ``fill`` (e.g. a head the f1 run did not have), arrays only the checkpoint has
+    are left out (e.g. a module this variant switches off); ``log`` gets one line saying which.
+    A shape that differs raises DatasetError (one line) either way."""
+    from flax.traverse_util import flatten_dict, unflatten_dict
+
     pdir = _params_dir(path)
     try:
         meta = ocp.StandardCheckpointer().metadata(pdir)
@@ -106,7 +113,18 @@ def load_params(path, abstract_params):
     got = {jax.tree_util.keystr(k): tuple(getattr(v, "shape", ()) or ()) for k, v in
            jax.tree_util.tree_leaves_with_path(meta)}
     what = tree_mismatch(want, got)
-    if what:
+    if what is None:
+        restored = ocp.StandardCheckpointer().restore(pdir, abstract_params)
+        return jax.tree.map(lambda x: np.asarray(x), restored)
+    common = want.keys() & got.keys()
+    if fill is None or any(want[k] != got[k] for k in common) or not common:
         raise DatasetError(f"--init: checkpoint incompatible with this model config ({what})", file=str(pdir))
-    restored = ocp.StandardCheckpointer().restore(pdir, abstract_params)
-    return jax.tree.map(lambda x: np.asarray(x), restored)
+    stored = flatten_dict(ocp.StandardCheckpointer().restore(pdir))
+    fresh = flatten_dict(jax.device_get(fill))
+    out = {k: np.asarray(stored[k] if k in stored else v) for k, v in fresh.items()}
+    new, unused = sorted(want.keys() - got.keys()), sorted(got.keys() - want.keys())
+    if log is not None:
+        log(f"pfjax train: --init {pdir}: {len(common)} arrays read"
+            + (f", {len(new)} freshly initialised (e.g. {new[0]})" if new else "")
+            + (f", {len(unused)} of the checkpoint unused (e.g. {unused[0]})" if unused else ""))
+    return unflatten_dict(out)
