@@ -178,6 +178,13 @@ def override(cfg: Config, **kw) -> Config:
     return cfg.replace(**sections, **top)
 
 
+def _field_default(cfg: Config, key: str):
+    for sec in (cfg.tracker, cfg.model, cfg.train, cfg.model.backbone, cfg):
+        if key in {f.name for f in dataclasses.fields(sec)}:
+            return getattr(sec, key)
+    return None
+
+
 def get_config(name: str) -> Config:
     """``name`` or ``name:field=value,field=value``."""
     base, _, rest = name.partition(":")
@@ -193,6 +200,10 @@ def get_config(name: str) -> Config:
             except (ValueError, SyntaxError):
                 kw[k.strip()] = v.strip()
         cfg = override(cfg, **kw)
+        for k, v in kw.items():   # a word where a number / bool / tuple belongs is a typo, not a value
+            now = _field_default(CONFIGS[base](), k)
+            if isinstance(v, str) and now is not None and not isinstance(now, str):
+                raise ValueError(f"config field {k}={v!r}: expected a {type(now).__name__} like {now!r}")
     return cfg
 
 
