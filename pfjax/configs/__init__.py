@@ -112,10 +112,11 @@ def _stage(base, stage: str, **train) -> Config:
 
 
 def f1() -> Config:
-    """CPU default detector stage: cpu_default model, 1-frame clips, B=2, 1600 steps at lr 4e-4
+    """CPU default detector stage: cpu_default model, 1-frame clips, B=2, 4000 steps at lr 4e-4
     (warmup 200), backbone at the full lr (it is trained from scratch), 128 GT slots (synthetic
-    frames hold up to ~100 boxes in range)."""
-    return _stage(cpu_default, "f1", batch_size=2, total_steps=1600, lr=4e-4, warmup_steps=200, backbone_lr_mult=1.0,
+    frames hold up to ~100 boxes in range). ~2.4-3.3 s/step on the 2-core box: ~3 h, so it is
+    trained across sessions (rerunning ``pfjax train`` resumes; f3 can start from any checkpoint)."""
+    return _stage(cpu_default, "f1", batch_size=2, total_steps=4000, lr=4e-4, warmup_steps=200, backbone_lr_mult=1.0,
                   resize_range=(1.0, 1.1), gt_capacity=128, checkpoint_every=100)
 
 
