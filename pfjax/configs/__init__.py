@@ -38,26 +38,28 @@ def tiny() -> Config:
 
 def cpu_default() -> Config:
     """The CPU default: 6 cameras at 352x128 (stride 16 -> 22x8 tokens each, 1056 keys),
-    C=128 (4 heads of 32), FFN 512, 3 decoder layers, 150 detection queries, 96 track slots,
-    32 depth bins, 1 cross-frame / cross-object / motion layer (motion head 64-d), hist_len 3,
-    fut_len 8, max_age 7. ~2.8 GFLOP per frame (XLA cost analysis of one step).
+    C=128 (4 heads of 32), FFN 512, 3 decoder layers, 500 detection queries (the paper's count),
+    96 track slots, 32 depth bins, 1 cross-frame / cross-object / motion layer (motion head 64-d),
+    hist_len 3, fut_len 8, max_age 7, auxiliary 2-D head on.
 
-    Why: on 2 CPU cores (~60-85 GFLOP/s fp32 matmul measured) ~20 frames/s leaves ~3 GFLOP
-    per frame. 352x128 keeps the nuScenes aspect after PF-Track's bottom crop (a car at
-    20 m is ~15 px wide). The backbone is a space-to-depth patch CNN (strided patch convs
-    as matmuls, two residual 3x3 blocks; ~0.8 GFLOP for six images) because XLA:CPU runs
-    matmuls far closer to peak than small convolutions. The decoder (150 + 96 queries x
-    1056 keys, 3 layers, ~1 GFLOP) is the rest of the budget; 150 queries and 96 slots are
-    >2x the objects a synthetic (or nuScenes) frame holds in range. Trains in hours on CPU.
-    The backbone starts from random weights (none pretrained exist here), so it gets the full
-    learning rate in f1 and the auxiliary 2-D head (``aux_2d``, pfjax.train.aux2d) supervises its
-    features; without both, 1389 f1 steps left a classifier that ignored the images.
+    Why: on 2 CPU cores (~60-85 GFLOP/s fp32 matmul measured) a few GFLOP per frame keep
+    training to hours. 352x128 keeps the nuScenes aspect after PF-Track's bottom crop (a car at
+    20 m is ~15 px wide). The backbone is a space-to-depth patch CNN (strided patch convs as
+    matmuls, two residual 3x3 blocks; ~0.8 GFLOP for six images) because XLA:CPU runs matmuls far
+    closer to peak than small convolutions; the decoder over 1056 keys is the rest. 96 slots are
+    >1.5x the tracked objects a synthetic (or nuScenes) frame holds in range.
+    History of the choices (BENCHMARKS.md "First results"): with 150 queries the learned
+    reference points lie ~8 m apart over the 102 m square, and an f1 run stalled at a ~4 m
+    matched-centre error (about half that spacing) with a classifier that ignored the images
+    (same scores on grey frames). The backbone starts from random weights (none pretrained exist
+    here), so f1 gives it the full learning rate, and the auxiliary 2-D head (``aux_2d``,
+    pfjax.train.aux2d) supervises its features directly.
     """
     return Config(
         name="cpu_default",
         model=ModelConfig(
             num_cameras=6, image_size=(352, 128), embed_dim=128, num_heads=4, ffn_dim=512,
-            dropout=0.1, num_decoder_layers=3, num_queries=150, depth_bins=32, hist_len=3,
+            dropout=0.1, num_decoder_layers=3, num_queries=500, depth_bins=32, hist_len=3,
             fut_len=8, num_cross_frame_layers=1, num_cross_object_layers=1, num_motion_layers=1,
             motion_dim=64, motion_ffn_dim=256, aux_2d=True,
             backbone=BackboneConfig(name="small_cnn", widths=(32, 64, 128), blocks=(0, 1, 1),
