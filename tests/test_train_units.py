@@ -213,8 +213,13 @@ def test_init_from_a_checkpoint_with_other_modules_reads_the_common_arrays(tmp_p
     from pfjax.errors import DatasetError
     from pfjax.train.checkpoint import load_params
 
+    def random_params(cfg, seed):   # shapes of cfg's tree (traced, not compiled), random values
+        rng = np.random.default_rng(seed)
+        shapes = jax.eval_shape(lambda r: models.init(r, cfg), jax.random.PRNGKey(0))
+        return jax.tree.map(lambda a: rng.standard_normal(a.shape).astype(a.dtype), shapes)
+
     full, small = get_config("tiny"), override(get_config("tiny"), prediction=False)
-    p_full, p_small = models.init(jax.random.PRNGKey(1), full), models.init(jax.random.PRNGKey(2), small)
+    p_full, p_small = random_params(full, 1), random_params(small, 2)
     ck = ocp.StandardCheckpointer()
     ck.save((tmp_path / "small" / "params").absolute(), p_small)
     ck.wait_until_finished()
