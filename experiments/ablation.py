@@ -24,7 +24,7 @@ by velocity, which pfjax does not model, so it is only comparable in spirit. Eac
 the f1 params its modules share (``pfjax train --init`` reads the common arrays).
 
     # real runs (the lead; f3 takes ~12 s/step on this CPU -> ~30 min per 150-step variant plus eval):
-    nice -n 19 python experiments/ablation.py --f1 /work/runs/f1 --runs-dir /work/runs/variants --steps 150
+    nice -n 19 python experiments/ablation.py --f1 /work/runs/f1_q500 --runs-dir /work/runs/variants --steps 150
     nice -n 19 python experiments/ablation.py --eval-only --steps 150          # re-evaluate existing runs
     # a weak model whose scores stay under record_threshold (0.4) emits nothing; for a diagnostic:
     nice -n 19 python experiments/ablation.py --eval-only --steps 150 --eval-overrides record_threshold=0.3

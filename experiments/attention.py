@@ -15,7 +15,7 @@ no_qr             query_refinement=False                      none (TR and Pred 
 The paper has no "none" row (its ablation's QR-off rows also drop TR). Each variant starts from
 the f1 params its modules share. "full" is shared with ablation.py.
 
-    nice -n 19 python experiments/attention.py --f1 /work/runs/f1 --runs-dir /work/runs/variants --steps 150
+    nice -n 19 python experiments/attention.py --f1 /work/runs/f1_q500 --runs-dir /work/runs/variants --steps 150
     nice -n 19 python experiments/attention.py --eval-only --steps 150
     python experiments/attention.py --base tiny_f3 ...                     # smoke test, see ablation.py
 

@@ -248,15 +248,15 @@ def save_results(name, rows, md, meta=None, out_dir=None) -> Path:
 
 # ------------------------------------------------------------------ inference-time sweeps
 def default_checkpoint():
-    """/work/runs/f3 once it has a checkpoint, else /work/runs/f1."""
-    return next((c for c in ("/work/runs/f3", "/work/runs/f1") if checkpoint_steps(c)), "/work/runs/f3")
+    """/work/runs/f3_q500 once it has a checkpoint, else /work/runs/f1_q500 (the cpu_default runs)."""
+    return next((c for c in ("/work/runs/f3_q500", "/work/runs/f1_q500") if checkpoint_steps(c)), "/work/runs/f3_q500")
 
 
 def inference_parser(doc) -> argparse.ArgumentParser:
     """Arguments shared by the inference-time scripts (one trained model, many tracker settings)."""
     p = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--checkpoint", default=None, help="training workdir / step dir (default: /work/runs/f3 "
-                   "when it has a checkpoint, else /work/runs/f1)")
+    p.add_argument("--checkpoint", default=None, help="training workdir / step dir (default: /work/runs/f3_q500 "
+                   "when it has a checkpoint, else /work/runs/f1_q500)")
     p.add_argument("--config", default=None,
                    help="config name + overrides (default: the run's recorded config)")
     p.add_argument("--dataroot", default="/work/worlds/val_s2")
@@ -328,7 +328,7 @@ def variant_main(name, doc, variants, paper=None):
     from pfjax.configs import get_config
 
     p = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--f1", default="/work/runs/f1", help="stage-f1 checkpoint every variant starts from")
+    p.add_argument("--f1", default="/work/runs/f1_q500", help="stage-f1 checkpoint every variant starts from")
     p.add_argument("--runs-dir", default="/work/runs/variants")
     p.add_argument("--base", default="f3", help="stage config the variants override (tiny_f3 for smoke tests)")
     p.add_argument("--steps", type=int, default=None,

@@ -11,17 +11,17 @@ misses) until ``max_age`` (7) misses. The paper gives the curve only as a figure
 AMOTA rises with the extension length up to ~2 s and then saturates, IDS falls; the paper's
 appendix picks 4 frames (2.0 s) for the small-res model, the released code 7 (PFTRACK.md §4).
 
-    nice -n 19 python experiments/extension_sweep.py                       # /work/runs/f3, else f1
-    nice -n 19 python experiments/extension_sweep.py --checkpoint /work/runs/f3 --dataroot /work/worlds/val_s2
+    nice -n 19 python experiments/extension_sweep.py                       # /work/runs/f3_q500, else f1_q500
+    nice -n 19 python experiments/extension_sweep.py --checkpoint /work/runs/f3_q500 --dataroot /work/worlds/val_s2
 
 Writes experiments/results/extension_sweep.{json,md}.
 
 Result, 2026-12-13, 2-vCPU Intel Xeon CPU box (shared with a training run), 37 min wall: the stage-f1
-DETECTOR at step 1389 (a copy of /work/runs/f1/checkpoints/1389; f1 never trained tracking, and its
+DETECTOR at step 1389 (/work/runs/f1_q150 step 1389, the first recipe: 150 queries, no auxiliary head; f1 never trained tracking, and its
 refined scores never reach 0.4 -- max 0.356 -- so with the default record_threshold nothing is born
 and every row is empty; this run lowers it):
 
-    nice -n 19 python experiments/extension_sweep.py --checkpoint /tmp/f1_1389 --config "f1:record_threshold=0.3"
+    nice -n 19 python experiments/extension_sweep.py --checkpoint /work/runs/f1_q150/checkpoints/1389 --config "f1:aux_2d=False,num_queries=150,record_threshold=0.3"
 
 | setting | max extended frames | AMOTA | AMOTP | RECALL | MOTA | IDS | boxes |
 |---|---|---|---|---|---|---|---|
@@ -36,7 +36,7 @@ and every row is empty; this run lowers it):
 | extension=False | 0 | 0.000 | 2.000 | 0.000 | 0.000 | 0 | 27371 |
 
 AMOTA is 0 everywhere (a detector, not a tracker); IDS falls monotonically with the extension
-length as in the paper. max_age 0 and 1 are identical, as they must be. Rerun on /work/runs/f3.
+length as in the paper. max_age 0 and 1 are identical, as they must be. Rerun on /work/runs/f3_q500.
 """
 import sys
 from pathlib import Path

@@ -13,16 +13,16 @@
    192 with; PF-Track 0.391 / 471 and 0.408 / 166) are a model trained that way
    (experiments/ablation.py trains pfjax's equivalent).
 
-    nice -n 19 python experiments/forecasting.py                           # /work/runs/f3, else f1
-    nice -n 19 python experiments/forecasting.py --checkpoint /work/runs/f3
+    nice -n 19 python experiments/forecasting.py                           # /work/runs/f3_q500, else f1_q500
+    nice -n 19 python experiments/forecasting.py --checkpoint /work/runs/f3_q500
 
 Writes experiments/results/forecasting.{json,md}.
 
 Result, 2026-12-13, 2-vCPU Intel Xeon CPU box (shared with a training run), 5 min wall: the stage-f1
-DETECTOR at step 1389 (a copy of /work/runs/f1/checkpoints/1389) with record_threshold lowered to 0.3
+DETECTOR at step 1389 (/work/runs/f1_q150 step 1389, the first recipe: 150 queries, no auxiliary head) with record_threshold lowered to 0.3
 (its scores never reach 0.4, see extension_sweep.py):
 
-    nice -n 19 python experiments/forecasting.py --checkpoint /tmp/f1_1389 --config "f1:record_threshold=0.3"
+    nice -n 19 python experiments/forecasting.py --checkpoint /work/runs/f1_q150/checkpoints/1389 --config "f1:aux_2d=False,num_queries=150,record_threshold=0.3"
 
 | method | ADE | FDE | miss rate (FDE > 2 m) | pairs | paper ADE | paper FDE |
 |---|---|---|---|---|---|---|
@@ -40,7 +40,7 @@ DETECTOR at step 1389 (a copy of /work/runs/f1/checkpoints/1389) with record_thr
 Learned and constant-velocity forecasts agree because this f1 model predicts almost no motion at
 all: on scene 0 the mean 4-s displacement is 0.004 m (motion head) and 0.04 m (decoded velocity),
 while the GT moves 1.5 m/s on average; the errors are the ~3 m centre error plus the GT's own
-motion. Rerun on /work/runs/f3.
+motion. Rerun on /work/runs/f3_q500.
 """
 import sys
 from pathlib import Path

@@ -8,17 +8,17 @@ emit_extended in {True, False} x output_threshold in {0.2, 0.3, 0.4}. Both switc
 With emit_extended=False every emitted box is a birth or a confident track, i.e. has score
 >= record_threshold (0.4), so output_threshold 0.2 / 0.3 / 0.4 give the same output there.
 
-    nice -n 19 python experiments/output_policy.py                         # /work/runs/f3, else f1
-    nice -n 19 python experiments/output_policy.py --checkpoint /work/runs/f3
+    nice -n 19 python experiments/output_policy.py                         # /work/runs/f3_q500, else f1_q500
+    nice -n 19 python experiments/output_policy.py --checkpoint /work/runs/f3_q500
 
 Writes experiments/results/output_policy.{json,md} (the best AMOTA is named under the table).
 
 Result, 2026-12-13, 2-vCPU Intel Xeon CPU box (shared with a training run), 5.5 min wall: the stage-f1
-DETECTOR at step 1389 (a copy of /work/runs/f1/checkpoints/1389) with record_threshold lowered to 0.3
+DETECTOR at step 1389 (/work/runs/f1_q150 step 1389, the first recipe: 150 queries, no auxiliary head) with record_threshold lowered to 0.3
 (its scores never reach 0.4, see extension_sweep.py), so here the emit_extended=False rows are
 equal for output_threshold <= 0.3 and the 0.4 rows are empty:
 
-    nice -n 19 python experiments/output_policy.py --checkpoint /tmp/f1_1389 --config "f1:record_threshold=0.3"
+    nice -n 19 python experiments/output_policy.py --checkpoint /work/runs/f1_q150/checkpoints/1389 --config "f1:aux_2d=False,num_queries=150,record_threshold=0.3"
 
 | emit_extended | output_threshold | AMOTA | AMOTP | RECALL | MOTA | IDS | boxes |
 |---|---|---|---|---|---|---|---|
@@ -30,7 +30,7 @@ equal for output_threshold <= 0.3 and the 0.4 rows are empty:
 | False | 0.400 | 0.000 | 2.000 | 0.000 | 0.000 | 0 | 0 |
 
 No winner: AMOTA is 0 in every row (f1 is a detector, not a tracker). Answer the §5 question with
-the rerun on /work/runs/f3.
+the rerun on /work/runs/f3_q500.
 """
 import sys
 from pathlib import Path

@@ -7,7 +7,7 @@ extension walks the stored forecast), so each run sets ``max_age = min(7, fut_le
 (the motion tokens are zeros, the time embedding is sinusoidal), so f1 initialises all three;
 the fut_len=8 run is the full model (run "full", shared with ablation.py and attention.py).
 
-    nice -n 19 python experiments/prediction_length.py --f1 /work/runs/f1 --runs-dir /work/runs/variants --steps 150
+    nice -n 19 python experiments/prediction_length.py --f1 /work/runs/f1_q500 --runs-dir /work/runs/variants --steps 150
     nice -n 19 python experiments/prediction_length.py --eval-only --steps 150
     python experiments/prediction_length.py --base tiny_f3 ...             # smoke test, see ablation.py
 

@@ -1,6 +1,6 @@
 """Ship a trained model: the latest orbax checkpoint's params -> the shipped format.
 
-    python experiments/ship_model.py --checkpoint /work/runs/f3 --config f3 --out pfjax/assets/model \\
+    python experiments/ship_model.py --checkpoint /work/runs/f3_q500 --config f3 --out pfjax/assets/model \\
         --note "f3 500 steps on train_s1, init f1 1800 steps"
 
 Reads the params of the newest step under WORKDIR/checkpoints (or of the step directory given)

@@ -13,10 +13,13 @@
 Writes experiments/results/tbd_baselines.{json,md}. IDS counts are over 10 short scenes here, not
 nuScenes val's 150: compare them between rows, not with the paper's column.
 
-    nice -n 19 python experiments/tbd_baselines.py --checkpoint /work/runs/f1 [--pftrack pftrack_val_s2.json]
+    nice -n 19 python experiments/tbd_baselines.py --checkpoint /work/runs/f1_q500 [--pftrack pftrack_val_s2.json]
 
 Result (2026-12-13, 2-vCPU x86_64 CPU box shared with other jobs, wall 632 s: detection 156 s for
-560 frames, baselines 403 s; f1 checkpoint step 1389 of 1800, training interrupted there):
+560 frames, baselines 403 s; the first f1 recipe, step 1389 of 1800, training interrupted there):
+
+    nice -n 19 python experiments/tbd_baselines.py --checkpoint /work/runs/f1_q150 --config "f1:aux_2d=False,num_queries=150"
+
 detections mAP 0.0047, NDS 0.032 (AP car 0.025, pedestrian 0.022, others 0); max score ~0.36, so
 every threshold >= 0.4 keeps nothing, and AMOTA is 0 at every threshold (MOTAR < 0: FP >> TP), so
 tuning falls back to the lowest threshold.
@@ -54,7 +57,7 @@ METRICS = ("amota", "amotp", "recall", "mota", "ids")
 def parse_args(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter,
                                 epilog=__doc__.split("\n\n", 1)[1])
-    p.add_argument("--checkpoint", default="/work/runs/f1", help="f1 training workdir, its checkpoints/ or a step dir")
+    p.add_argument("--checkpoint", default="/work/runs/f1_q500", help="f1 training workdir, its checkpoints/ or a step dir")
     p.add_argument("--config", default=None, help="model config (default: the workdir's config.json, else f1)")
     p.add_argument("--version", default="v1.0-trainval")
     p.add_argument("--tune-dataroot", default="/work/worlds/train_s1")
