@@ -1,0 +1,55 @@
+#!/usr/bin/env bash
+# Issue 6 end to end on this box, resumable: rerun it after any interruption and every stage
+# continues where it stopped (training resumes from its checkpoints; a finished stage is skipped).
+#
+#   nohup nice -n -5 bash experiments/first_results.sh > /work/runs/first_results.log 2>&1 &
+#   F1_STEPS=2500 bash experiments/first_results.sh    # stop f1 early (its schedule stays 4000 steps)
+#   STAGES="eval tables" bash experiments/first_results.sh
+#
+# Stages: f1 (detector, cpu_default f1) -> f3 (tracker, from f1) -> eval (f1 detection mAP/NDS,
+# image dependence, f3 tracking AMOTA... on val_s2) -> tables (the paper-table scripts that need
+# only the trained model) -> variants (the trained-variant tables: ~20-40 min of f3 per variant).
+# Worlds: pfjax world --out $TRAIN --scenes 40 --val-scenes 4 --seed 1;
+#         pfjax world --out $VAL --scenes 2 --val-scenes 10 --seed 2.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+RUNS=${RUNS:-/work/runs}
+TRAIN=${TRAIN:-/work/worlds/train_s1}
+VAL=${VAL:-/work/worlds/val_s2}
+OUT=${OUT:-/work/results}
+V=v1.0-trainval
+F1_STEPS=${F1_STEPS:-4000}
+STAGES=${STAGES:-"f1 f3 eval tables variants"}
+mkdir -p "$OUT"
+has() { [[ " $STAGES " == *" $1 "* ]]; }
+say() { echo "[first_results $(date +%H:%M:%S)] $*"; }
+
+if has f1; then
+  say "f1 -> $RUNS/f1_q500 (to step $F1_STEPS)"
+  pfjax train --config f1 --dataroot "$TRAIN" --version $V --workdir "$RUNS/f1_q500" --steps "$F1_STEPS" --no-progress
+fi
+if has f3; then
+  say "f3 -> $RUNS/f3_q500"
+  pfjax train --config f3 --dataroot "$TRAIN" --version $V --workdir "$RUNS/f3_q500" --init "$RUNS/f1_q500" --no-progress
+fi
+if has eval; then
+  say "eval on $VAL val"
+  python experiments/detection_f1.py --checkpoint "$RUNS/f1_q500" --dataroot "$VAL" --split val | tee "$OUT/detection_f1.txt"
+  python experiments/image_dependence.py --checkpoint "$RUNS/f1_q500" --dataroot "$VAL" | tee "$OUT/image_dependence_f1.txt"
+  pfjax track --checkpoint "$RUNS/f3_q500" --dataroot "$VAL" --version $V --split val --out "$OUT/f3_val_s2.json"
+  pfjax eval --dataroot "$VAL" --version $V --split val --results "$OUT/f3_val_s2.json" --out "$OUT/f3_val_s2_metrics" | tee "$OUT/f3_val_s2_eval.txt"
+fi
+if has tables; then
+  say "inference-only tables"
+  python experiments/forecasting.py --checkpoint "$RUNS/f3_q500" --dataroot "$VAL"
+  python experiments/extension_sweep.py --checkpoint "$RUNS/f3_q500" --dataroot "$VAL"
+  python experiments/output_policy.py --checkpoint "$RUNS/f3_q500" --dataroot "$VAL"
+  python experiments/tbd_baselines.py --checkpoint "$RUNS/f1_q500" --pftrack "$OUT/f3_val_s2.json"
+fi
+if has variants; then
+  say "trained-variant tables"
+  for t in ablation prediction_length attention; do
+    python experiments/$t.py --f1 "$RUNS/f1_q500" --runs-dir "$RUNS/variants" --steps 150
+  done
+fi
+say "done"
