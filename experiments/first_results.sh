@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Issue 6 end to end on this box, resumable: rerun it after any interruption and every stage
+# Issue 6 end to end on this box (pfjax installed: the venv active), resumable: rerun it after any interruption and every stage
 # continues where it stopped (training resumes from its checkpoints; a finished stage is skipped).
 #
 #   nohup nice -n -5 bash experiments/first_results.sh > /work/runs/first_results.log 2>&1 &
