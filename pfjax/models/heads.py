@@ -83,4 +83,3 @@ class Aux2DHead(nn.Module):
         def bias(key, shape, dtype=jnp.float32):
             return jnp.concatenate([jnp.full((self.num_classes,), prior), jnp.full((1,), math.log(20.0))]).astype(dtype)
         return nn.Dense(self.num_classes + 1, bias_init=bias, name="out")(x)
-
