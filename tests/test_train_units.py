@@ -224,7 +224,9 @@ def test_init_from_a_checkpoint_with_other_modules_reads_the_common_arrays(tmp_p
     ck.save((tmp_path / "small" / "params").absolute(), p_small)
     ck.wait_until_finished()
     lines = []
-    got = flatten_dict(load_params(tmp_path / "small", p_full, fill=p_full, log=lines.append))
+    calls = []
+    got = flatten_dict(load_params(tmp_path / "small", p_full, fill=lambda: calls.append(1) or p_full, log=lines.append))
+    assert calls == [1]                                          # a callable fill is called once, when needed
     want_small, want_full = flatten_dict(jax.device_get(p_small)), flatten_dict(jax.device_get(p_full))
     assert set(got) == set(want_full)
     for k, v in got.items():
@@ -235,6 +237,8 @@ def test_init_from_a_checkpoint_with_other_modules_reads_the_common_arrays(tmp_p
         load_params(tmp_path / "small", p_full)
     ck.save((tmp_path / "full" / "params").absolute(), p_full)
     ck.wait_until_finished()
+    load_params(tmp_path / "full", p_full, fill=lambda: calls.append(2))  # same tree: fill never called
+    assert calls == [1]
     got = flatten_dict(load_params(tmp_path / "full", p_small, fill=p_small, log=lines.append))
     assert set(got) == set(want_small) and "unused" in lines[-1]
     for k, v in got.items():

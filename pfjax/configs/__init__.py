@@ -203,8 +203,9 @@ def get_config(name: str) -> Config:
             except (ValueError, SyntaxError):
                 kw[k.strip()] = v.strip()
         cfg = override(cfg, **kw)
+        defaults = CONFIGS[base]()
         for k, v in kw.items():   # a word where a number / bool / tuple belongs is a typo, not a value
-            now = _field_default(CONFIGS[base](), k)
+            now = _field_default(defaults, k)
             if isinstance(v, str) and now is not None and not isinstance(now, str):
                 raise ValueError(f"config field {k}={v!r}: expected a {type(now).__name__} like {now!r}")
     return cfg

@@ -96,7 +96,7 @@ def load_params(path, abstract_params, *, fill=None, log=None):
     """Params of another run (e.g. the f1 detector for f3) -> pytree like ``abstract_params``.
 
     Without ``fill`` the checkpoint must hold exactly this tree. With ``fill`` (freshly initialised
-    params of this model) it may hold a sub- or super-set: arrays both have are read, arrays only this
+    params of this model, or a function returning them, called only when the trees differ) it may hold a sub- or super-set: arrays both have are read, arrays only this
     model has come from ``fill`` (e.g. a head the f1 run did not have), arrays only the checkpoint has
     are left out (e.g. a module this variant switches off); ``log`` gets one line saying which.
     A shape that differs raises DatasetError (one line) either way."""
@@ -120,7 +120,7 @@ def load_params(path, abstract_params, *, fill=None, log=None):
     if fill is None or any(want[k] != got[k] for k in common) or not common:
         raise DatasetError(f"--init: checkpoint incompatible with this model config ({what})", file=str(pdir))
     stored = flatten_dict(ocp.StandardCheckpointer().restore(pdir))
-    fresh = flatten_dict(jax.device_get(fill))
+    fresh = flatten_dict(jax.device_get(fill() if callable(fill) else fill))
     out = {k: np.asarray(stored[k] if k in stored else v) for k, v in fresh.items()}
     new, unused = sorted(want.keys() - got.keys()), sorted(got.keys() - want.keys())
     if log is not None:

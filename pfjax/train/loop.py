@@ -87,7 +87,7 @@ def train(cfg, *, workdir, dataroot=None, version=None, steps=None, init=None, s
         log(f"pfjax train: resuming from step {start}")
     else:
         if init:
-            fresh = jax.jit(lambda r: S.init_train_state(cfg, r, tx).params)(rng)
+            fresh = lambda: jax.jit(lambda r: S.init_train_state(cfg, r, tx).params)(rng)  # noqa: E731
             params = checkpoint.load_params(init, abstract.params, fill=fresh, log=log)
             state = jax.jit(lambda r, p: S.init_train_state(cfg, r, tx, params=p))(rng, params)
         else:
