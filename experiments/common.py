@@ -35,9 +35,15 @@ _SCENES, _TABLES, _PARAMS = {}, {}, {}
 
 
 # ------------------------------------------------------------------ model + config
-def recorded_config(path) -> str | None:
-    """The config (name with overrides) a training run recorded: WORKDIR/config.json ``config_name``
-    (``path`` may be the workdir, its checkpoints/ or one step directory)."""
+def recorded_config(path):
+    """The config a training run recorded (``path``: the workdir, its checkpoints/ or one step
+    directory): the full Config from WORKDIR/config.json, else its name, else None."""
+    from pfjax.tracker.run import recorded_config as recorded
+    return recorded(Path(path).resolve())
+
+
+def recorded_name(path) -> str | None:
+    """The config name (with overrides) a training run was started with: config.json ``config_name``."""
     path = Path(path).resolve()
     for d in [path, *path.parents][:4]:
         f = d / "config.json"
@@ -56,11 +62,12 @@ def checkpoint_steps(path) -> list[int]:
 
 
 def make_config(config=None, overrides=None, default=None):
-    """A Config from a Config, a name ("f3:max_age=3,extension=False") or None (= ``default``),
-    with ``overrides`` (dict) on top."""
+    """A Config from a Config, a name ("f3:max_age=3,extension=False") or None (= ``default``, a
+    Config or a name), with ``overrides`` (dict) on top."""
     from pfjax.configs import Config, get_config, override
 
-    cfg = config if isinstance(config, Config) else get_config(config or default or "cpu_default")
+    config = config or default or "cpu_default"
+    cfg = config if isinstance(config, Config) else get_config(config)
     return override(cfg, **overrides) if overrides else cfg
 
 
@@ -285,7 +292,7 @@ def run_settings(args, settings, keep=None):
 
 def header(title, args, rows) -> str:
     step = rows[0]["step"] if rows else None
-    return (f"# {title}\n\nModel: {args.checkpoint} (config {args.config or recorded_config(args.checkpoint)}, "
+    return (f"# {title}\n\nModel: {args.checkpoint} (config {args.config or recorded_name(args.checkpoint)}, "
             f"checkpoint step {step}); evaluated on {args.dataroot} split {args.split}. Machine: {machine()}.\n\n")
 
 
@@ -303,7 +310,7 @@ def train_variant(name, overrides, *, base, steps, f1, runs_dir, dataroot, versi
         print(f"[{name}] checkpoint {steps} exists: not training", file=sys.stderr)
         return workdir
     cfg_name = config_string(base, dict(total_steps=steps, **overrides))
-    rec = recorded_config(workdir) if workdir.exists() else None
+    rec = recorded_name(workdir) if workdir.exists() else None
     if rec and rec != cfg_name:
         print(f"[{name}] warning: existing run was {rec!r}; resuming it as {cfg_name!r}", file=sys.stderr)
     cmd = ["pfjax", "train", "--config", cfg_name, "--dataroot", str(dataroot), "--version", version,

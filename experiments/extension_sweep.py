@@ -21,7 +21,7 @@ DETECTOR at step 1389 (/work/runs/f1_q150 step 1389, the first recipe: 150 queri
 refined scores never reach 0.4 -- max 0.356 -- so with the default record_threshold nothing is born
 and every row is empty; this run lowers it):
 
-    nice -n 19 python experiments/extension_sweep.py --checkpoint /work/runs/f1_q150/checkpoints/1389 --config "f1:aux_2d=False,num_queries=150,record_threshold=0.3"
+    nice -n 19 python experiments/extension_sweep.py --checkpoint /work/runs/f1_q150/checkpoints/1389 --config "f1:aux_2d=False,num_queries=150,multiview_pe=False,record_threshold=0.3"
 
 | setting | max extended frames | AMOTA | AMOTP | RECALL | MOTA | IDS | boxes |
 |---|---|---|---|---|---|---|---|

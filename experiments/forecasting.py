@@ -22,7 +22,7 @@ Result, 2026-12-13, 2-vCPU Intel Xeon CPU box (shared with a training run), 5 mi
 DETECTOR at step 1389 (/work/runs/f1_q150 step 1389, the first recipe: 150 queries, no auxiliary head) with record_threshold lowered to 0.3
 (its scores never reach 0.4, see extension_sweep.py):
 
-    nice -n 19 python experiments/forecasting.py --checkpoint /work/runs/f1_q150/checkpoints/1389 --config "f1:aux_2d=False,num_queries=150,record_threshold=0.3"
+    nice -n 19 python experiments/forecasting.py --checkpoint /work/runs/f1_q150/checkpoints/1389 --config "f1:aux_2d=False,num_queries=150,multiview_pe=False,record_threshold=0.3"
 
 | method | ADE | FDE | miss rate (FDE > 2 m) | pairs | paper ADE | paper FDE |
 |---|---|---|---|---|---|---|

@@ -10,13 +10,13 @@ compares query by query (same query index, not re-sorted):
 * mean centre shift |box(real) - box(grey)| (x, y) in metres;
 * recall@2m of the top-N real boxes (N = visible GT count) vs of the grey ones.
 
-    python experiments/image_dependence.py --checkpoint /work/runs/f1_q150 --config "f1:aux_2d=False,num_queries=150"
+    python experiments/image_dependence.py --checkpoint /work/runs/f1_q150 --config "f1:aux_2d=False,num_queries=150,multiview_pe=False"
     python experiments/image_dependence.py --checkpoint /work/runs/f1_q500
 
 Result (2026-12-13, 2-vCPU Xeon CPU box, host steal ~60%, 3 min wall), the first f1 run (150 queries,
 backbone lr x0.1, no auxiliary head; step 1389):
 
-    python experiments/image_dependence.py --checkpoint /work/runs/f1_q150 --config ":aux_2d=False,num_queries=150"
+    python experiments/image_dependence.py --checkpoint /work/runs/f1_q150 --config ":aux_2d=False,num_queries=150,multiview_pe=False"
 
 max score real 0.356 / grey 0.356, mean 0.280 / 0.281; per query |score real - grey| 0.0047, centre
 shift 0.93 m; recall@2m of the top-N boxes real 0.211, grey 0.171: the classifier ignores the images

@@ -18,7 +18,7 @@ DETECTOR at step 1389 (/work/runs/f1_q150 step 1389, the first recipe: 150 queri
 (its scores never reach 0.4, see extension_sweep.py), so here the emit_extended=False rows are
 equal for output_threshold <= 0.3 and the 0.4 rows are empty:
 
-    nice -n 19 python experiments/output_policy.py --checkpoint /work/runs/f1_q150/checkpoints/1389 --config "f1:aux_2d=False,num_queries=150,record_threshold=0.3"
+    nice -n 19 python experiments/output_policy.py --checkpoint /work/runs/f1_q150/checkpoints/1389 --config "f1:aux_2d=False,num_queries=150,multiview_pe=False,record_threshold=0.3"
 
 | emit_extended | output_threshold | AMOTA | AMOTP | RECALL | MOTA | IDS | boxes |
 |---|---|---|---|---|---|---|---|

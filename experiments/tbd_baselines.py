@@ -18,7 +18,7 @@ nuScenes val's 150: compare them between rows, not with the paper's column.
 Result (2026-12-13, 2-vCPU x86_64 CPU box shared with other jobs, wall 632 s: detection 156 s for
 560 frames, baselines 403 s; the first f1 recipe, step 1389 of 1800, training interrupted there):
 
-    nice -n 19 python experiments/tbd_baselines.py --checkpoint /work/runs/f1_q150 --config "f1:aux_2d=False,num_queries=150"
+    nice -n 19 python experiments/tbd_baselines.py --checkpoint /work/runs/f1_q150 --config "f1:aux_2d=False,num_queries=150,multiview_pe=False"
 
 detections mAP 0.0047, NDS 0.032 (AP car 0.025, pedestrian 0.022, others 0); max score ~0.36, so
 every threshold >= 0.4 keeps nothing, and AMOTA is 0 at every threshold (MOTAR < 0: FP >> TP), so

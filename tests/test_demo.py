@@ -126,6 +126,18 @@ def test_load_model_resolution(tmp_path, shipped, monkeypatch):
     ckptr.wait_until_finished()  # the save is asynchronous
     m = load_model(tmp_path / "run", "tiny")
     assert all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(params), jax.tree.leaves(m.params)))
+    # A training workdir records its whole config: overrides made in code (not in the name) survive.
+    import json
+    import shutil
+    from pfjax.configs import get_config
+    shutil.copytree(tmp_path / "run", tmp_path / "run2")
+    trained = get_config("tiny:record_threshold=0.3")
+    (tmp_path / "run2" / "config.json").write_text(json.dumps(
+        dict(config=json.loads(json.dumps(trained.to_dict(), default=list)), config_name="tiny")))
+    assert load_model(tmp_path / "run2").cfg == trained
+    m = load_model(tmp_path / "run2", ":max_age=2")
+    assert m.cfg.tracker.record_threshold == 0.3 and m.cfg.tracker.max_age == 2
+    assert load_model(tmp_path / "run2", "tiny").cfg.tracker.record_threshold == 0.4
 
     spec = importlib.util.spec_from_file_location("ship_model", ROOT / "experiments" / "ship_model.py")
     ship = importlib.util.module_from_spec(spec)

@@ -107,3 +107,46 @@ def test_configs_registry_and_overrides():
     with pytest.raises(ValueError, match="max_age='abc'"):      # not a silent string
         get_config("tiny:max_age=abc")
     assert get_config("tiny:matcher=greedy").train.matcher == "greedy"
+
+
+def test_config_from_dict_round_trips_and_fills_legacy_fields():
+    import json
+    from pfjax.configs import LEGACY_VALUES, config_from_dict
+    for name in CONFIGS:
+        cfg = get_config(name)
+        assert config_from_dict(json.loads(json.dumps(cfg.to_dict(), default=list))) == cfg, name
+    # a record written before multiview_pe / valid_flag existed had them off, whatever today's default
+    old = json.loads(json.dumps(get_config("f1").to_dict(), default=list))
+    del old["model"]["multiview_pe"], old["train"]["valid_flag"]
+    cfg = config_from_dict(old)
+    assert (cfg.model.multiview_pe, cfg.train.valid_flag) == (False, False)
+    assert get_config("f1").model.multiview_pe and get_config("f1").train.valid_flag
+    assert set(LEGACY_VALUES) == {type(cfg.model), type(cfg.train)}
+    with pytest.raises(KeyError, match="no_such"):
+        config_from_dict(dict(old, model=dict(old["model"], no_such=1)))
+
+
+def test_multiview_embedding_is_petr_sine_positional_encoding_3d():
+    """multiview_coords == SinePositionalEncoding3D(normalize=True)'s cumsum / last (float64 NumPy,
+    unpadded mask), and the term separates cameras that share one lidar2img."""
+    import jax.numpy as jnp
+    from pfjax.models.petr import multiview_coords
+    n, h, w = 3, 2, 4
+    not_mask = np.ones((n, h, w))
+    ref = np.stack([np.cumsum(not_mask, a) / np.cumsum(not_mask, a).take([-1], a) for a in range(3)], -1)
+    np.testing.assert_allclose(np.asarray(multiview_coords(n, h, w)), ref, rtol=1e-6)
+
+    cfg = get_config("tiny")
+    frame = models.dummy_frame(cfg)            # every camera has the same lidar2img
+    def mem_pos(mv):
+        c = override(cfg, multiview_pe=mv)
+        p = models.init(RNG, c)
+        m = models.PFTrack(c.model)
+        return m.apply({"params": p}, frame["lidar2img"], 2, 4,
+                       method=lambda mod, l2i, hh, ww: mod.position_embedding(l2i, hh, ww)
+                       + (mod.multiview_embedding(l2i.shape[0], hh, ww) if mv else 0.0)), p
+    same, p_off = mem_pos(False)
+    diff, p_on = mem_pos(True)
+    np.testing.assert_allclose(same[0], same[1], atol=1e-6)
+    assert float(jnp.abs(diff[0] - diff[1]).max()) > 1e-3
+    assert "multiview_embedding" in p_on and "multiview_embedding" not in p_off

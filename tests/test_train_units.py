@@ -26,7 +26,7 @@ def _scene(t=5, g=4, f=3, n=2, hw=(24, 40), empty_frames=(), seed=0):
         gt_boxes=rng.normal(size=(t, g, 10)).astype(np.float32), gt_labels=np.where(mask, 1, -1).astype(np.int32),
         gt_ids=np.where(mask, np.arange(g), -1).astype(np.int32), gt_mask=mask,
         gt_future=rng.normal(size=(t, g, f, 2)).astype(np.float32), gt_future_mask=np.ones((t, g, f), bool),
-        gt_visibility=np.zeros((t, g), np.int32), gt_num_lidar_pts=np.zeros((t, g), np.int32),
+        gt_visibility=np.zeros((t, g), np.int32), gt_num_lidar_pts=mask.astype(np.int32),
         gt_num_radar_pts=np.zeros((t, g), np.int32), gt_tokens=np.full((t, g), "", object),
         instance_tokens=[str(i) for i in range(g)])
 
@@ -72,6 +72,25 @@ def test_clip_index_repeats_first_frame_and_skips_empty():
     assert idx.tolist() == [[0, 1, 2, 3], [0, 2, 3, 4]]
     idx = clips.clip_index([_scene(t=3)], 3)
     assert idx.tolist() == [[0, 0, 0, 0], [0, 0, 0, 1], [0, 0, 1, 2]]
+
+
+def test_valid_flag_drops_gt_no_sensor_sees():
+    """valid_flag (released code: use_valid_flag=True): GT with 0 LiDAR + 0 radar points are no
+    targets; a frame whose GT are all such holds no clip; valid_flag=False keeps every annotation."""
+    sc = _scene(t=4, g=3)
+    sc.gt_num_lidar_pts[:] = 0
+    sc.gt_num_lidar_pts[1, 0] = 5                  # frame 1: object 0 seen by LiDAR
+    sc.gt_num_radar_pts[3, 1] = 1                  # frame 3: object 1 seen only by radar
+    assert clips.target_mask(sc).tolist() == [[False] * 3, [True, False, False], [False] * 3,
+                                              [False, True, False]]
+    assert clips.clip_index([sc], 1).tolist() == [[0, 1], [0, 3]]
+    assert clips.clip_index([sc], 1, valid_flag=False).tolist() == [[0, f] for f in range(4) if sc.gt_mask[f].any()]
+    on = clips.ClipSampler([sc], clip_len=1, image_size=(40, 24))
+    off = clips.ClipSampler([sc], clip_len=1, image_size=(40, 24), valid_flag=False)
+    c = on.clip(on.index[0], np.random.default_rng(0))
+    assert c["targets"]["gt_mask"][0].tolist() == [True, False, False]
+    c = off.clip(np.array([0, 1]), np.random.default_rng(0))
+    assert c["targets"]["gt_mask"][0].tolist() == sc.gt_mask[1].tolist()
 
 
 def test_batches_are_a_function_of_step_and_seed():

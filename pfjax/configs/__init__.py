@@ -181,6 +181,35 @@ def override(cfg: Config, **kw) -> Config:
     return cfg.replace(**sections, **top)
 
 
+# Fields added after training runs began recording their config, with the value every run recorded
+# before the field existed had (a recorded dict without the field gets this, not today's default).
+LEGACY_VALUES = {ModelConfig: {"multiview_pe": False}, TrainConfig: {"valid_flag": False}}
+
+
+def config_from_dict(d: dict) -> Config:
+    """The inverse of ``Config.to_dict()`` (e.g. a training workdir's config.json ``config``):
+    lists become tuples, a field added since the record was written takes its ``LEGACY_VALUES``
+    value, unknown keys are a KeyError naming them."""
+    def build(cls, data):
+        fields = {f.name: f for f in dataclasses.fields(cls)}
+        unknown = set(data) - set(fields)
+        if unknown:
+            raise KeyError(f"unknown {cls.__name__} field(s) {sorted(unknown)}")
+        kw = {k: v for k, v in LEGACY_VALUES.get(cls, {}).items() if k not in data}
+        for k, v in data.items():
+            sub = getattr(cls, k, None)
+            if dataclasses.is_dataclass(sub) and isinstance(v, dict):
+                kw[k] = build(type(sub), v)
+            else:
+                kw[k] = _tuples(v)
+        return cls(**kw)
+    return build(Config, d)
+
+
+def _tuples(v):
+    return tuple(_tuples(x) for x in v) if isinstance(v, list) else v
+
+
 def _field_default(cfg: Config, key: str):
     for sec in (cfg.tracker, cfg.model, cfg.train, cfg.model.backbone, cfg):
         if key in {f.name for f in dataclasses.fields(sec)}:
@@ -193,23 +222,27 @@ def get_config(name: str) -> Config:
     base, _, rest = name.partition(":")
     if base not in CONFIGS:
         raise KeyError(f"unknown config {base!r}; known: {', '.join(CONFIGS)}")
-    cfg = CONFIGS[base]()
-    if rest:
-        kw = {}
-        for item in rest.split(","):
-            k, _, v = item.partition("=")
-            try:
-                kw[k.strip()] = ast.literal_eval(v.strip())
-            except (ValueError, SyntaxError):
-                kw[k.strip()] = v.strip()
-        cfg = override(cfg, **kw)
-        defaults = CONFIGS[base]()
-        for k, v in kw.items():   # a word where a number / bool / tuple belongs is a typo, not a value
-            now = _field_default(defaults, k)
-            if isinstance(v, str) and now is not None and not isinstance(now, str):
-                raise ValueError(f"config field {k}={v!r}: expected a {type(now).__name__} like {now!r}")
-    return cfg
+    return apply_overrides(CONFIGS[base](), rest)
+
+
+def apply_overrides(cfg: Config, overrides: str) -> Config:
+    """``"field=value,field=value"`` (values parsed as Python literals) applied to ``cfg``; a word
+    where a number / bool / tuple belongs is a ValueError naming field and value."""
+    if not overrides:
+        return cfg
+    kw = {}
+    for item in overrides.split(","):
+        k, _, v = item.partition("=")
+        try:
+            kw[k.strip()] = ast.literal_eval(v.strip())
+        except (ValueError, SyntaxError):
+            kw[k.strip()] = v.strip()
+    for k, v in kw.items():   # a word where a number / bool / tuple belongs is a typo, not a value
+        now = _field_default(cfg, k)
+        if isinstance(v, str) and now is not None and not isinstance(now, str):
+            raise ValueError(f"config field {k}={v!r}: expected a {type(now).__name__} like {now!r}")
+    return override(cfg, **kw)
 
 
 __all__ = ["Config", "ModelConfig", "TrackerConfig", "TrainConfig", "BackboneConfig",
-           "get_config", "override", "CONFIGS"]
+           "get_config", "override", "apply_overrides", "config_from_dict", "CONFIGS"]

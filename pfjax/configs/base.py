@@ -54,6 +54,8 @@ class ModelConfig(_Replace):
     depth_max: float = 61.2
     pc_range: tuple = PC_RANGE
     position_range: tuple = POSITION_RANGE
+    multiview_pe: bool = True          # + adapt_pos3d(sine(camera, row, column)) on the keys (released
+                                       # code's with_multiview=True; False: the 3-D PE alone, sessions 1-3)
     # Past reasoning (§3).
     hist_len: int = 3
     query_refinement: bool = True      # QR: cross-frame + cross-object attention
@@ -103,6 +105,8 @@ class TrainConfig(_Replace):
     total_steps: int = 2000            # schedule length; `pfjax train --steps` overrides
     split: str = "train"
     gt_capacity: int = 64              # G GT slots per frame asked of the loader (matching is Q x G)
+    valid_flag: bool = True            # only GT with LiDAR/radar points are targets (released code's
+                                       # use_valid_flag=True; False: every annotation, as sessions 1-3 did)
     # Optimiser (§6).
     lr: float = 2e-4
     weight_decay: float = 0.01

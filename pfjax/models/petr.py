@@ -3,7 +3,10 @@
 For each stride-16 pixel (u, v) and ``D`` LID depth bins ``d_i = 1 + (61.2-1)/(D(D+1)) i(i+1)``
 the frustum point (u d, v d, d, 1) is mapped by inverse(lidar2img) into LiDAR space,
 normalised by ``position_range``, inverse-sigmoid, and an MLP (3D -> 4C -> C) gives the
-embedding added to the keys.
+embedding added to the keys. With ``model.multiview_pe`` (the released code's
+``with_multiview=True``) a second term is added: PETR's ``SinePositionalEncoding3D`` of each
+token's (camera, row, column), normalised to (0, 1], 128 features per axis (C/2 here), through
+``adapt_pos3d`` (1x1 MLP 3C/2 -> 4C -> C).
 """
 from __future__ import annotations
 
@@ -64,6 +67,24 @@ class PositionEmbedding3D(nn.Module):
         pts = inverse_sigmoid((pts - lo) / (hi - lo))
         n = pts.shape[0]
         x = pts.reshape(n, h, w, self.depth_bins * 3)
+        x = nn.relu(nn.Dense(4 * self.embed_dim, name="fc1")(x))
+        return nn.Dense(self.embed_dim, name="fc2")(x)
+
+
+def multiview_coords(n, h, w):
+    """[n, h, w, 3] (camera, row, column) of every token, each (index + 1) / count: PETR's
+    SinePositionalEncoding3D(normalize=True) input for unpadded images."""
+    c = [(jnp.arange(k, dtype=jnp.float32) + 1.0) / k for k in (n, h, w)]
+    return jnp.stack(jnp.meshgrid(*c, indexing="ij"), -1)
+
+
+class MultiviewEmbedding(nn.Module):
+    """adapt_pos3d(sine3d(camera, row, column)) -> [n, h, w, C] (``model.multiview_pe``)."""
+    embed_dim: int
+
+    @nn.compact
+    def __call__(self, n, h, w):
+        x = sine_embed(multiview_coords(n, h, w), self.embed_dim // 2)
         x = nn.relu(nn.Dense(4 * self.embed_dim, name="fc1")(x))
         return nn.Dense(self.embed_dim, name="fc2")(x)
 

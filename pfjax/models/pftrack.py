@@ -17,7 +17,7 @@ from pfjax.models.decoder import PETRDecoder
 from pfjax.models.future_reasoning import MotionHead
 from pfjax.models.heads import Aux2DHead, ClsHead, RegHead, box_ref, decode_box
 from pfjax.models.past_reasoning import CrossFrameAttention, CrossObjectAttention, TrackRefinement
-from pfjax.models.petr import PositionEmbedding3D, QueryPositionEmbedding
+from pfjax.models.petr import MultiviewEmbedding, PositionEmbedding3D, QueryPositionEmbedding
 
 
 @struct.dataclass
@@ -57,6 +57,8 @@ class PFTrack(nn.Module):
         self.input_proj = nn.Dense(C)
         self.position_embedding = PositionEmbedding3D(C, c.depth_bins, c.depth_start, c.depth_max,
                                                       tuple(c.position_range), c.stride)
+        if c.multiview_pe:
+            self.multiview_embedding = MultiviewEmbedding(C)
         self.query_pe = QueryPositionEmbedding(C)
         self.det_ref = self.param("det_ref", nn.initializers.uniform(1.0), (c.num_queries, 3))
         self.decoder = PETRDecoder(C, c.num_heads, c.ffn_dim, c.dropout, c.num_decoder_layers)
@@ -88,6 +90,8 @@ class PFTrack(nn.Module):
         fmap = self.input_proj(self.backbone(normalize_images(images)))    # [N, h, w, C]
         n, h, w, _ = fmap.shape
         mem_pos = self.position_embedding(lidar2img.astype(jnp.float32), h, w)
+        if c.multiview_pe:
+            mem_pos = mem_pos + self.multiview_embedding(n, h, w)
         memory, mem_pos = fmap.reshape(n * h * w, C), mem_pos.reshape(n * h * w, C)
         # Queries: [M fresh ; K track slots].
         x = jnp.concatenate([jnp.zeros((M, C), fmap.dtype), track_feat], 0)

@@ -10,8 +10,9 @@ Where the model comes from: ``checkpoint`` when given (a shipped-format folder w
 config.json + params.msgpack, or an orbax training workdir, its checkpoints/ or one step
 directory), else ``$PFJAX_MODEL_DIR`` when set, else the model shipped in the package
 (``pfjax/assets/model``). The config is ``config`` when given, else the name the model records
-(shipped config.json ``config``, a workdir's config.json ``config_name``); a ``config`` starting
-with ``:`` (``":max_age=3"``) applies overrides to that recorded name.
+(shipped config.json ``config``; a training workdir's config.json records the whole config, which
+is used as is, overrides included); a ``config`` starting with ``:`` (``":max_age=3"``) applies
+overrides to the recorded one.
 """
 from __future__ import annotations
 
@@ -44,20 +45,29 @@ def model_dir() -> Path:
     return Path(env) if env else SHIPPED
 
 
-def _recorded_config_name(path: Path):
-    """The config name recorded with an orbax checkpoint (the workdir's config.json or a step's meta)."""
+def recorded_config(path: Path):
+    """What an orbax checkpoint records of its config: the full Config when the workdir's
+    config.json holds one (exactly what trained, overrides included), else a name, else None."""
+    from pfjax.configs import config_from_dict
+
+    path = Path(path)
     for cand in [path / "config.json", path.parent / "config.json", path.parent.parent / "config.json"]:
         if cand.is_file():
             try:
                 d = json.loads(cand.read_text())
             except (OSError, json.JSONDecodeError):
                 continue
+            if not isinstance(d, dict):
+                continue
+            if isinstance(d.get("config"), dict):
+                try:
+                    return config_from_dict(d["config"])
+                except (KeyError, TypeError) as e:
+                    raise DatasetError(f"unreadable recorded config: {e.args[0] if e.args else e}",
+                                       file=str(cand), field="config") from None
             for key in ("config_name", "name", "config"):
-                v = d.get(key) if isinstance(d, dict) else None
-                if isinstance(v, str):
-                    return v
-                if isinstance(v, dict) and isinstance(v.get("name"), str):
-                    return v["name"]
+                if isinstance(d.get(key), str):
+                    return d[key]
     for meta in sorted(path.glob("**/meta/*")):
         try:
             d = json.loads(meta.read_text())
@@ -69,16 +79,18 @@ def _recorded_config_name(path: Path):
 
 
 def _config(name: str, recorded, where):
-    from pfjax.configs import get_config
+    """``name`` (None: the recorded config; ``":field=value"``: overrides on the recorded one).
+    ``recorded`` is a Config, a config name (possibly with overrides) or None (cpu_default)."""
+    from pfjax.configs import Config, apply_overrides, get_config
 
-    if name is None:
-        name = recorded
-    elif name.startswith(":"):  # overrides on top of the recorded name (which may carry overrides itself)
-        base, extra = recorded or "cpu_default", name[1:].strip(",")
-        name = base if not extra else base + ("," if ":" in base else ":") + extra
-    if name is None:
-        name = "cpu_default"
     try:
+        if isinstance(recorded, Config) and (name is None or name.startswith(":")):
+            return apply_overrides(recorded, (name or ":")[1:].strip(","))
+        if name is None:
+            name = recorded or "cpu_default"
+        elif name.startswith(":"):  # overrides on top of the recorded name (which may carry overrides itself)
+            base, extra = recorded or "cpu_default", name[1:].strip(",")
+            name = base if not extra else base + ("," if ":" in base else ":") + extra
         return get_config(name)
     except (KeyError, TypeError, ValueError) as e:
         raise DatasetError(f"unusable config {name!r}: {e.args[0] if e.args else e}", file=str(where),
@@ -132,7 +144,7 @@ def load_model(checkpoint=None, config: str | None = None, *, init: str | None =
         return load_shipped(path, config)
     from pfjax.train.checkpoint import load_params
 
-    cfg = _config(config, _recorded_config_name(path), path)
+    cfg = _config(config, recorded_config(path), path)
     return Model(cfg, load_params(path, _abstract(cfg)), f"checkpoint {path} (config {cfg.name})", {})
 
 

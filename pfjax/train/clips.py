@@ -1,6 +1,9 @@
 """Training clips (PFTRACK.md §6): frames [i-L+1, ..., i] of one scene, the first frame
 repeated at a scene start, clips without any GT skipped; one image augmentation per clip
 (random resize + crop to the model's image size, ``lidar2img`` updated); B clips stacked.
+With ``valid_flag`` (the default, as the released code's ``use_valid_flag=True``) a GT box that
+no sensor sees (``num_lidar_pts + num_radar_pts == 0``) is not a training target: ``gt_mask`` is
+False for it, and a clip whose frames hold no valid GT is skipped.
 
 Host side (NumPy). The order of clips is a pure function of ``(seed, step)``, so a resumed
 run sees exactly the batches an uninterrupted run would::
@@ -21,12 +24,21 @@ import numpy as np
 TARGET_KEYS = ("gt_boxes", "gt_labels", "gt_ids", "gt_mask", "gt_future", "gt_future_mask", "gt_num_lidar_pts")
 
 
-def clip_index(scenes, clip_len: int):
+def target_mask(sc, valid_flag: bool = True):
+    """[T, G] bool: the GT boxes of scene ``sc`` that are training targets (``gt_mask``, and with
+    ``valid_flag`` only those with at least one LiDAR or radar point)."""
+    mask = np.asarray(sc.gt_mask, bool)
+    if valid_flag:
+        mask = mask & ((np.asarray(sc.gt_num_lidar_pts) + np.asarray(sc.gt_num_radar_pts)) > 0)
+    return mask
+
+
+def clip_index(scenes, clip_len: int, valid_flag: bool = True):
     """-> int array [num_clips, 1 + clip_len]: (scene, frame_0, ..., frame_{L-1}); clips
-    whose frames hold no GT at all are skipped."""
+    whose frames hold no target GT at all are skipped."""
     rows = []
     for s, sc in enumerate(scenes):
-        has_gt = np.asarray(sc.gt_mask).any(-1)
+        has_gt = target_mask(sc, valid_flag).any(-1)
         for i in range(sc.num_frames):
             frames = [max(0, i - clip_len + 1 + j) for j in range(clip_len)]
             if has_gt[frames].any():
@@ -103,9 +115,11 @@ class ClipSampler:
     fut_len: int | None = None     # F of the motion targets (default: the scenes')
     resize_range: tuple = (1.0, 1.0)
     gridmask_prob: float = 0.0
+    valid_flag: bool = True        # only GT seen by a sensor are targets (see the module docstring)
 
     def __post_init__(self):
-        self.index = clip_index(self.scenes, self.clip_len)
+        self.index = clip_index(self.scenes, self.clip_len, self.valid_flag)
+        self._mask = [target_mask(sc, self.valid_flag) for sc in self.scenes]
         if self.num_gt is None:
             self.num_gt = max(int(sc.gt_mask.shape[1]) for sc in self.scenes)
         if self.fut_len is None:
@@ -131,7 +145,7 @@ class ClipSampler:
                 "gt_future_mask": False, "gt_num_lidar_pts": 0}
         targets = {}
         for k in TARGET_KEYS:
-            x = _pad(np.asarray(getattr(sc, k))[frames], g, 1, fill[k])
+            x = _pad(np.asarray(self._mask[s] if k == "gt_mask" else getattr(sc, k))[frames], g, 1, fill[k])
             if k in ("gt_future", "gt_future_mask"):
                 x = _pad(x, f, 2, fill[k])
             targets[k] = x

@@ -31,7 +31,8 @@ def make_sampler(cfg, scenes):
 
     return ClipSampler(scenes, clip_len=cfg.train.clip_len, image_size=tuple(cfg.model.image_size),
                        num_gt=cfg.train.gt_capacity, fut_len=cfg.model.fut_len,
-                       resize_range=tuple(cfg.train.resize_range), gridmask_prob=cfg.train.gridmask_prob)
+                       resize_range=tuple(cfg.train.resize_range), gridmask_prob=cfg.train.gridmask_prob,
+                       valid_flag=cfg.train.valid_flag)
 
 
 def _config_record(cfg, args: dict) -> dict:
