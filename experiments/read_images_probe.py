@@ -1,15 +1,19 @@
-"""Probe (not yet a test): can the pipeline learn to READ images? One box per frame at a random
-position (tests/train_synthetic.scene, 1 object), drawn as a red rectangle on grey in 2 cameras at
-128x64; 64 different frames; the tiny f1 config for STEPS steps; then, on 16 new frames, the centre
-error of the top-scoring box and of the nearest query, real vs grey images, and the scores.
+"""Probe: does the pipeline learn to READ images, and when? One box per frame at a random position
+(tests/train_synthetic.scene, 1 object), drawn as a red rectangle on grey in 2 cameras at 128x64;
+64 different frames; the tiny f1 config (16 queries) for STEPS steps; then, on 16 new frames, with
+real and with grey images: the centre error of the top-scoring box and of the nearest query, the
+nearest query's score and the best other score. Also the refined focal loss per 50-step window.
 
-    python experiments/read_images_probe.py 300
+    python experiments/read_images_probe.py 400 --seed 0 --config ":multiview_pe=False"
 
-Result (2026-12-13, 2-vCPU CPU box under host steal, ~5 min): training matched-centre error 15.5 ->
-2.55 m; held-out: nearest query 3.49 m real vs 5.83 m grey (the boxes use the image somewhat), but
-every score is 0.195 +- 0.001 (top box 51.7 m off): even here the classifier does not learn which
-query holds the object. A working DETR-style pipeline should; next session: find out why.
+A detector that reads the image puts its top box on the object (top error ~ nearest error, a score
+margin) and loses that on grey frames. One that does not gives every query the same score (the
+focal optimum for 1 object in 16 queries, ~0.195) and its top box lands anywhere (~50 m off).
+
+Results: BENCHMARKS.md "First results" (the plateau: refined focal ~0.715 until a sudden drop
+whose step varies from run to run).
 """
+import argparse
 import json
 import sys
 import tempfile
@@ -19,13 +23,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 import train_synthetic as syn  # noqa: E402
-from pfjax.configs import get_config, override
-from pfjax.geometry import box_corners, project_points
-from pfjax.train.loop import train
-from pfjax.tracker.run import load_model
-from pfjax import tracker
+
 W, H, F = 128, 64, 64.0
+
+
 def scene(seed):
+    from pfjax.geometry import box_corners, project_points
+
     s = syn.scene(seed=seed, t=1, n_obj=1, w=W, h=H, g=16, f=4, name=f"r{seed}")
     l2i = syn.cameras(W, H, F)
     s.lidar2img[:] = l2i
@@ -35,26 +39,63 @@ def scene(seed):
     for n in range(2):
         uv, d = project_points(l2i[n], c)
         if d.min() > 0.5:
-            u0, v0 = np.clip(uv.min(0), 0, [W, H]).astype(int); u1, v1 = np.clip(uv.max(0), 0, [W, H]).astype(int)
+            u0, v0 = np.clip(uv.min(0), 0, [W, H]).astype(int)
+            u1, v1 = np.clip(uv.max(0), 0, [W, H]).astype(int)
             img[0, n, v0:v1 + 1, u0:u1 + 1] = (230, 60, 40)
     s.images[:] = img
     s.gt_labels[:] = np.where(s.gt_mask, 0, -1)
     return s
-steps = int(sys.argv[1]) if len(sys.argv) > 1 else 300
-cfg = override(get_config("tiny_f1"), image_size=(W, H), total_steps=steps)
-wd = tempfile.mkdtemp()
-train(cfg, workdir=wd, scenes=[scene(i) for i in range(64)], steps=steps, progress=False)
-rows = [json.loads(l) for l in open(wd + "/metrics.jsonl")]
-print("train centre_err first/last 20:", np.mean([r["centre_err"] for r in rows[:20]]), np.mean([r["centre_err"] for r in rows[-20:]]))
-m = load_model(wd, None)
-for name in ("real", "grey"):
-    errs = []
+
+
+def held_out(params, cfg, grey: bool):
+    """-> [16, 4]: top-box error, nearest-query error (m), nearest's score, best other score."""
+    import jax
+
+    from pfjax.models.pftrack import frame_forward
+    from pfjax.tracker.state import init_state
+
+    fwd = jax.jit(lambda p, fr: frame_forward(p, cfg, init_state(cfg), fr, train=False)[0])
+    m = cfg.model.num_queries
+    rows = []
     for i in range(1000, 1016):
-        s = scene(i); fr = s.frames()
-        if name == "grey": fr = dict(fr, images=np.full_like(fr["images"], 90))
-        o = tracker.detect_sequence(m.params, cfg, fr, k_det=16)
-        bx = np.asarray(o["boxes"][0][:, :2]); sc = np.asarray(o["scores"][0])
-        d = np.linalg.norm(bx - s.gt_boxes[0, 0, :2], axis=-1)
-        errs.append((d[0], d.min(), sc[0], sc[np.argmin(d)], np.sort(sc)[-2]))
-    e = np.array(errs)
-    print(name, "held-out: top box err median %.2f m; nearest query err median %.2f m; top score %.3f, nearest's score %.3f, 2nd score %.3f" % tuple(np.median(e, 0)))
+        s = scene(i)
+        fr = jax.tree.map(lambda x: x[0], s.frames())
+        if grey:
+            fr = dict(fr, images=np.full_like(fr["images"], 90))
+        o = fwd(params, fr)
+        sc = np.asarray(o.scores[:m])
+        d = np.linalg.norm(np.asarray(o.refined_boxes[:m, :2]) - s.gt_boxes[0, 0, :2], axis=-1)
+        j = int(np.argmin(d))
+        rows.append((d[int(np.argmax(sc))], d[j], sc[j], np.delete(sc, j).max()))
+    return np.array(rows)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("steps", type=int, nargs="?", default=400, help="training steps (default 400)")
+    ap.add_argument("--seed", type=int, default=0, help="config seed (initialisation and clip order)")
+    ap.add_argument("--config", default="", help='overrides on tiny_f1, e.g. ":multiview_pe=False"')
+    args = ap.parse_args(argv)
+
+    from pfjax.configs import get_config, override
+    from pfjax.tracker.run import load_model
+    from pfjax.train.loop import train
+
+    cfg = override(get_config("tiny_f1" + args.config), image_size=(W, H), total_steps=args.steps,
+                   checkpoint_every=args.steps, seed=args.seed)
+    wd = tempfile.mkdtemp()
+    train(cfg, workdir=wd, scenes=[scene(i) for i in range(64)], steps=args.steps, progress=False)
+    rows = [json.loads(ln) for ln in open(wd + "/metrics.jsonl")]
+    curve = [np.mean([r["refined_cls"] for r in rows[i:i + 50]]) for i in range(0, len(rows), 50)]
+    print(f"config tiny_f1{args.config} seed {args.seed}, {args.steps} steps; refined focal per 50 steps:",
+          " ".join(f"{c:.3f}" for c in curve))
+    params = load_model(wd).params
+    for name in ("real", "grey"):
+        e = held_out(params, cfg, grey=name == "grey")
+        print(f"  {name}: top box err median {np.median(e[:, 0]):.2f} m (within 3 m: {np.mean(e[:, 0] < 3):.2f}); "
+              f"nearest query err {np.median(e[:, 1]):.2f} m; nearest's score {np.median(e[:, 2]):.3f}, "
+              f"best other {np.median(e[:, 3]):.3f}")
+
+
+if __name__ == "__main__":
+    main()

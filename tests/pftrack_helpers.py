@@ -76,9 +76,11 @@ def _lively(cfg, fraction, gain=8.0):
     kernel = head["kernel"] * gain
     bias = head["bias"].at[1:].add(-20.0)
     probe = with_head(kernel, bias)
-    frame = jax.tree_util.tree_map(lambda x: x[0], random_frames(cfg, 1, seed=1))
-    out, _ = jitted_forward(cfg)(probe, tracker.init_state(cfg), frame)
-    car = np.asarray(out.refined_logits[: cfg.model.num_queries, 0])
+    # calibrated on the first frames of the sequence the tests run (T=8, seed 1), pooled
+    frames = random_frames(cfg, 8, seed=1)
+    car = np.concatenate([np.asarray(jitted_forward(cfg)(probe, tracker.init_state(cfg),
+                                                         jax.tree_util.tree_map(lambda x: x[t], frames))[0]
+                                     .refined_logits[: cfg.model.num_queries, 0]) for t in range(4)])
     thr = np.log(cfg.tracker.record_threshold / (1 - cfg.tracker.record_threshold))
     return with_head(kernel, bias.at[0].add(thr - np.quantile(car, 1 - fraction)))
 

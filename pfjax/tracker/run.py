@@ -59,7 +59,7 @@ def recorded_config(path: Path):
                 continue
             if not isinstance(d, dict):
                 continue
-            if isinstance(d.get("config"), dict):
+            if isinstance(d.get("config"), dict) and {"model", "tracker", "train"} <= d["config"].keys():
                 try:
                     return config_from_dict(d["config"])
                 except (KeyError, TypeError) as e:
