@@ -32,6 +32,32 @@ def test_track_writes_submission_with_exactly_the_split_samples(tiny_world, tmp_
         assert len(ids) == len(set(ids))
 
 
+def test_track_task_detection_is_the_f1_detector_and_evaluates(tiny_world, tmp_path, capsys):
+    """--task detection == detection_submission(detect_sequence) per scene; pfjax eval reads it as detection."""
+    import jax
+    from pfjax import tracker
+    from pfjax.configs import get_config
+    from pfjax.data import load_scenes
+    from pfjax.eval.export import detection_submission
+    from pfjax.tracker.run import loader_config
+
+    root, version = tiny_world
+    out = tmp_path / "det.json"
+    assert cli.main(["track", "--task", "detection", "--config", "tiny", "--init", "random", "--dataroot", str(root),
+                     "--version", version, "--split", "val", "--out", str(out), "--no-progress"]) == 0
+    sub = json.loads(out.read_text())
+    cfg = get_config("tiny")
+    params = tracker.run.load_model(config="tiny", init="random").params
+    scenes = load_scenes(root, version, "val", loader_config(cfg), progress=False)
+    want = detection_submission(scenes, [jax.device_get(tracker.detect_sequence(params, cfg, s.frames())) for s in scenes])
+    assert json.loads(json.dumps(want)) == sub
+    assert all("detection_name" in b for boxes in sub["results"].values() for b in boxes)
+    capsys.readouterr()
+    assert cli.main(["eval", "--dataroot", str(root), "--version", version, "--split", "val",
+                     "--results", str(out)]) == 0
+    assert "NDS" in capsys.readouterr().out
+
+
 def test_track_shipped_model_equals_its_params_random_init(tiny_world, tmp_path, monkeypatch, capsys):
     """The shipped format (found via $PFJAX_MODEL_DIR, no --checkpoint) tracks exactly like the
     same parameters: ship models.init(PRNGKey(0)) and compare with --init random --seed 0."""

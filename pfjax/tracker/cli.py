@@ -4,6 +4,7 @@
     pfjax track --checkpoint WORKDIR --config f3 --dataroot D --version V --split val --out r.json
     pfjax track --config :max_age=3 --dataroot D ...          # the shipped model, one field changed
     pfjax track --config tiny --init random --dataroot D --version V --split val --out r.json
+    pfjax track --task detection --checkpoint runs/f1 --dataroot D --out det.json   # the detector alone
 
 Without --checkpoint it uses the shipped model: $PFJAX_MODEL_DIR when set, else the package's
 pfjax/assets/model/ (config.json naming its config + params.msgpack); when none is shipped it
@@ -13,7 +14,9 @@ config the model records ("f3:max_age=3" style overrides work; ":max_age=3" over
 recorded one); a model whose parameter shapes do not fit the config stops with one line and
 exit 2. Each scene starts from an empty tracker state (ids restart per scene; the devkit
 evaluates scene by scene). The result holds exactly the split's sample tokens, boxes in global
-coordinates (pfjax.eval.export.tracking_submission).
+coordinates (pfjax.eval.export.tracking_submission). ``--task detection`` writes a detection
+submission instead: every frame decoded from an empty tracker state (the stage-f1 detector,
+pfjax.tracker.detect), its top 300 boxes over the 10 classes; ``pfjax eval`` gives mAP / NDS.
 """
 from __future__ import annotations
 
@@ -37,6 +40,8 @@ def add_arguments(p):
     p.add_argument("--init", choices=["random"], default=None, help="random parameters (no checkpoint)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--mode", choices=["scan", "loop"], default="scan", help="jitted lax.scan or per-frame loop")
+    p.add_argument("--task", choices=["tracking", "detection"], default="tracking",
+                   help="tracking (the tracker; default) or detection (the f1 detector alone, every frame fresh)")
     p.add_argument("--no-progress", action="store_true")
 
 
@@ -52,14 +57,19 @@ def run(args) -> int:
 
     outputs, overflow, t0 = [], 0, time.time()
     frames_total = 0
-    for scene in tqdm(scenes, desc=f"track {args.split}", unit="scene", disable=args.no_progress):
-        out, over = run_scene(params, cfg, scene.frames(), args.mode)
+    for scene in tqdm(scenes, desc=f"{'track' if args.task == 'tracking' else 'detect'} {args.split}",
+                      unit="scene", disable=args.no_progress):
+        if args.task == "detection":
+            from pfjax.tracker.detect import detect_sequence
+            out = detect_sequence(params, cfg, scene.frames())
+        else:
+            out, over = run_scene(params, cfg, scene.frames(), args.mode)
+            overflow += int(over)
         outputs.append(out)
-        overflow += int(over)
         frames_total += scene.num_frames
-    from pfjax.eval.export import tracking_submission
+    from pfjax.eval.export import detection_submission, tracking_submission
 
-    sub = tracking_submission(scenes, outputs)
+    sub = (tracking_submission if args.task == "tracking" else detection_submission)(scenes, outputs)
     out_path = Path(args.out)
     out_path.parent.mkdir(parents=True, exist_ok=True)
     out_path.write_text(json.dumps(sub))
