@@ -79,3 +79,26 @@ def test_load_model_prunes_inference_time_switches(run_dir):
     assert all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(same), jax.tree.leaves(params)))
     velo, _ = common.load_model(run, common.make_config(CONFIG, dict(prediction=False)))
     assert "motion_head" in params and set(velo) == set(params) - {"motion_head"}
+
+
+def test_attention_locality_runs_and_uniform_attention_scores_one(tiny_world, run_dir, capsys):
+    """experiments/attention_locality.py on the tiny world; on_ray_tokens against a hand case, and
+    attention spread evenly over the tokens has locality 1 by construction of the measure."""
+    import attention_locality as al
+
+    # one token whose ray passes (0..10 m along x), one far away; refs on and off the first ray
+    frustum = np.array([[[x, 0.0, 0.0] for x in (1.0, 5.0, 10.0)], [[x, 50.0, 0.0] for x in (1.0, 5.0, 10.0)]])
+    on = al.on_ray_tokens(frustum, np.array([[5.0, 1.5], [5.0, 3.0], [1.0, 49.0]]), 2.0)
+    assert on.tolist() == [[True, False], [False, False], [False, True]]
+    uniform = np.full((2, 3, 2), 0.5)                       # [L, M, S]
+    mass, share = al.frame_locality(uniform, on)
+    assert mass.shape == (2, 2) and np.allclose(mass, share[None])     # locality 1
+    peaked = np.zeros((2, 3, 2))
+    peaked[:, :, 0] = 1.0                                   # every query looks at token 0 only
+    assert al.frame_locality(peaked, on)[0].tolist() == [[1.0, 0.0]] * 2
+    root, version = tiny_world
+    run, _ = run_dir
+    assert al.main(["--checkpoint", str(run), "--config", "tiny", "--dataroot", str(root), "--version", version,
+                    "--frames", "1", "--radius", "60"]) == 0
+    out = capsys.readouterr().out
+    assert "layer 0: on-ray attention mass" in out and "locality x" in out
