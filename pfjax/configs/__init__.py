@@ -183,7 +183,7 @@ def override(cfg: Config, **kw) -> Config:
 
 # Fields added after training runs began recording their config, with the value every run recorded
 # before the field existed had (a recorded dict without the field gets this, not today's default).
-LEGACY_VALUES = {ModelConfig: {"multiview_pe": False}, TrainConfig: {"valid_flag": False}}
+LEGACY_VALUES = {ModelConfig: {"multiview_pe": False}, TrainConfig: {"valid_flag": False, "pe_align_weight": 0.0}}
 
 
 def config_from_dict(d: dict) -> Config:

@@ -122,6 +122,7 @@ class TrainConfig(_Replace):
     focal_gamma: float = 2.0
     motion_weight: float = 0.5         # lambda_f
     aux_2d_weight: float = 1.0         # auxiliary 2-D loss (only with model.aux_2d)
+    pe_align_weight: float = 0.0       # position-embedding alignment (pfjax.train.pe_align; 0 = off)
     # Augmentation, one per clip (§6).
     resize_range: tuple = (1.0, 1.0)   # random scale of the loader's image before the crop
     gridmask_prob: float = 0.0         # GridMask probability (paper 0.7)

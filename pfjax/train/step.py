@@ -8,7 +8,8 @@ track state, ``vmap`` over the B clips of a batch, AdamW update, jitted with don
 Per frame the loss is: every decoder layer focal + L1 (per-layer matching of fresh queries,
 tracks keep their GT), the same on the refined outputs (last layer's assignment), and the
 motion L1 on GT per-step displacements (+ the auxiliary 2-D term of pfjax.train.aux2d when
-``model.aux_2d``). Frames are summed, clips averaged. Gradients flow
+``model.aux_2d``, + the position-embedding alignment of pfjax.train.pe_align when
+``train.pe_align_weight > 0``). Frames are summed, clips averaged. Gradients flow
 across frames through the track features and reference points; the query queue and the
 motion used for propagation are detached.
 """
@@ -21,7 +22,7 @@ from flax import struct
 
 from pfjax.train import assignment, losses
 
-LOSS_TERMS = ("layers_cls", "layers_l1", "refined_cls", "refined_l1", "motion", "aux_2d")
+LOSS_TERMS = ("layers_cls", "layers_l1", "refined_cls", "refined_l1", "motion", "aux_2d", "pe_align")
 
 
 @struct.dataclass
@@ -97,6 +98,10 @@ def clip_loss(params, cfg, clip, rng, *, model=None):
         outputs, _ = model.frame_forward(params, cfg, state, frame, train=True,
                                          rng=jax.random.fold_in(rng, t))
         terms, refined_index, num_pos = frame_loss(outputs, state.live, slot_gt, targets, cfg, frame["lidar2img"])
+        terms["pe_align"] = jnp.zeros((), jnp.float32)
+        if cfg.train.pe_align_weight > 0:
+            from pfjax.train.pe_align import pe_alignment_loss
+            terms["pe_align"] = cfg.train.pe_align_weight * pe_alignment_loss(params, cfg, frame["lidar2img"])
         num_tracks = state.live.sum()
         state, slot_gt = assignment.next_state(cfg, state, outputs, refined_index, targets["gt_ids"])
         # Centre error of every matched refined box (metrics; the learning test's criterion).
