@@ -28,13 +28,6 @@ import warnings
 import numpy as np
 
 
-def on_ray_tokens(frustum, ref_xy, radius):
-    """frustum [S, D, 3] LiDAR points of every token, ref_xy [Q, 2] -> [Q, S] bool (BEV distance of
-    the ref to the token's nearest frustum point <= radius)."""
-    d = np.linalg.norm(frustum[None, :, :, :2] - ref_xy[:, None, None, :], axis=-1)   # [Q, S, D]
-    return d.min(-1) <= radius
-
-
 def frame_locality(att, on):
     """att [L, M, S] attention weights, on [M, S] on-ray tokens -> (on-ray mass [L, q], uniform
     share [q]) over the q queries with at least one on-ray token."""
@@ -62,6 +55,7 @@ def main(argv=None):
     from pfjax.models.heads import denormalize_centre
     from pfjax.models.petr import frustum_points, lid_depths
     from pfjax.tracker.run import load_model, loader_config
+    from pfjax.train.pe_align import on_ray_mask
 
     model = load_model(args.checkpoint, args.config)
     cfg, m = model.cfg, model.cfg.model
@@ -92,9 +86,9 @@ def main(argv=None):
         sc = scenes[i % len(scenes)]
         t = (i // len(scenes) * 7 + 5) % sc.num_frames
         att = np.asarray(weights(model.params, sc.images[t], sc.lidar2img[t]))[:, :m.num_queries]   # [L, M, S]
-        fr = np.asarray(frustum_points(jnp.asarray(sc.lidar2img[t], jnp.float32), h, w, m.stride,
-                                       lid_depths(m.depth_bins, m.depth_start, m.depth_max)))
-        on = on_ray_tokens(fr.reshape(-1, m.depth_bins, 3), ref, args.radius)             # [M, S]
+        fr = frustum_points(jnp.asarray(sc.lidar2img[t], jnp.float32), h, w, m.stride,
+                            lid_depths(m.depth_bins, m.depth_start, m.depth_max))
+        on = np.asarray(on_ray_mask(fr.reshape(-1, m.depth_bins, 3), jnp.asarray(ref), args.radius))  # [M, S]
         a, b = frame_locality(att, on)
         mass.append(a)
         share.append(np.broadcast_to(b, a.shape))

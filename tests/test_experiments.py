@@ -82,14 +82,11 @@ def test_load_model_prunes_inference_time_switches(run_dir):
 
 
 def test_attention_locality_runs_and_uniform_attention_scores_one(tiny_world, run_dir, capsys):
-    """experiments/attention_locality.py on the tiny world; on_ray_tokens against a hand case, and
-    attention spread evenly over the tokens has locality 1 by construction of the measure."""
+    """experiments/attention_locality.py on the tiny world; attention spread evenly over the tokens
+    has locality 1 by construction of the measure (the on-ray mask: tests/test_train_pe_align.py)."""
     import attention_locality as al
 
-    # one token whose ray passes (0..10 m along x), one far away; refs on and off the first ray
-    frustum = np.array([[[x, 0.0, 0.0] for x in (1.0, 5.0, 10.0)], [[x, 50.0, 0.0] for x in (1.0, 5.0, 10.0)]])
-    on = al.on_ray_tokens(frustum, np.array([[5.0, 1.5], [5.0, 3.0], [1.0, 49.0]]), 2.0)
-    assert on.tolist() == [[True, False], [False, False], [False, True]]
+    on = np.array([[True, False], [False, False], [False, True]])     # query 1 near no ray: left out
     uniform = np.full((2, 3, 2), 0.5)                       # [L, M, S]
     mass, share = al.frame_locality(uniform, on)
     assert mass.shape == (2, 2) and np.allclose(mass, share[None])     # locality 1
