@@ -27,6 +27,8 @@ import warnings
 
 import numpy as np
 
+from image_dependence import add_model_frame_args, frame_positions
+
 
 def frame_locality(att, on):
     """att [L, M, S] attention weights, on [M, S] on-ray tokens -> (on-ray mass [L, q], uniform
@@ -37,12 +39,7 @@ def frame_locality(att, on):
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--checkpoint", required=True, help="training workdir, checkpoint or shipped-model folder")
-    p.add_argument("--config", default=None, help="config (default: the one the checkpoint records)")
-    p.add_argument("--dataroot", default="/work/worlds/val_s2")
-    p.add_argument("--version", default="v1.0-trainval")
-    p.add_argument("--split", default="val")
-    p.add_argument("--frames", type=int, default=4, help="frames used (spread over the split's scenes)")
+    add_model_frame_args(p, frames=4)
     p.add_argument("--radius", type=float, default=2.0, help="BEV distance (m) of an on-ray token (default 2)")
     args = p.parse_args(argv)
 
@@ -82,9 +79,7 @@ def main(argv=None):
     h, w = h_img // m.stride, w_img // m.stride
     ref = np.asarray(denormalize_centre(jnp.clip(jnp.asarray(model.params["det_ref"]), 0, 1), m.pc_range))[:, :2]
     mass, share = [], []
-    for i in range(args.frames):
-        sc = scenes[i % len(scenes)]
-        t = (i // len(scenes) * 7 + 5) % sc.num_frames
+    for sc, t in frame_positions(scenes, args.frames):
         att = np.asarray(weights(model.params, sc.images[t], sc.lidar2img[t]))[:, :m.num_queries]   # [L, M, S]
         fr = frustum_points(jnp.asarray(sc.lidar2img[t], jnp.float32), h, w, m.stride,
                             lid_depths(m.depth_bins, m.depth_start, m.depth_max))

@@ -39,14 +39,24 @@ def recall_at_2m(boxes, scores, gt):
     return float((d.min(0) < 2.0).mean())
 
 
-def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def add_model_frame_args(p, *, frames: int):
+    """--checkpoint/--config (the model), --dataroot/--version/--split/--frames (the frames)."""
     p.add_argument("--checkpoint", required=True, help="training workdir, checkpoint or shipped-model folder")
     p.add_argument("--config", default=None, help="config (default: the one the checkpoint records)")
     p.add_argument("--dataroot", default="/work/worlds/val_s2")
     p.add_argument("--version", default="v1.0-trainval")
     p.add_argument("--split", default="val")
-    p.add_argument("--frames", type=int, default=8, help="frames used (spread over the split's scenes)")
+    p.add_argument("--frames", type=int, default=frames, help=f"frames used, spread over the split's scenes (default {frames})")
+
+
+def frame_positions(scenes, n: int):
+    """n (scene, keyframe index) pairs spread over the scenes: [(SceneData, t), ...]."""
+    return [(scenes[i % len(scenes)], (i // len(scenes) * 7 + 5) % scenes[i % len(scenes)].num_frames) for i in range(n)]
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_model_frame_args(p, frames=8)
     args = p.parse_args(argv)
 
     import jax
@@ -63,9 +73,7 @@ def main(argv=None):
         scenes = load_scenes(args.dataroot, args.version, args.split, loader_config(cfg), progress=False)
     forward = jax.jit(lambda params, frame: frame_forward(params, cfg, init_state(cfg), frame, train=False)[0])
     rows = []
-    for i in range(args.frames):
-        sc = scenes[i % len(scenes)]
-        t = (i // len(scenes) * 7 + 5) % sc.num_frames
+    for sc, t in frame_positions(scenes, args.frames):
         frame = {k: v[t] for k, v in sc.frames().items()}
         gt = sc.gt_boxes[t][sc.gt_mask[t] & (sc.gt_num_lidar_pts[t] > 0)]
         out = {}
