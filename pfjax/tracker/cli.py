@@ -47,6 +47,7 @@ def add_arguments(p):
 
 def run(args) -> int:
     from pfjax.data import load_scenes
+    from pfjax.tracker.detect import detect_sequence
     from pfjax.tracker.run import load_model, loader_config, run_scene
 
     model = load_model(args.checkpoint, args.config, init=args.init, seed=args.seed)  # NoModelError -> exit 2
@@ -60,7 +61,6 @@ def run(args) -> int:
     for scene in tqdm(scenes, desc=f"{'track' if args.task == 'tracking' else 'detect'} {args.split}",
                       unit="scene", disable=args.no_progress):
         if args.task == "detection":
-            from pfjax.tracker.detect import detect_sequence
             out = detect_sequence(params, cfg, scene.frames())
         else:
             out, over = run_scene(params, cfg, scene.frames(), args.mode)

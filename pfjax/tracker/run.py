@@ -84,17 +84,14 @@ def _config(name: str, recorded, where):
     from pfjax.configs import Config, apply_overrides, get_config
 
     try:
-        if isinstance(recorded, Config) and (name is None or name.startswith(":")):
-            return apply_overrides(recorded, (name or ":")[1:].strip(","))
-        if name is None:
-            name = recorded or "cpu_default"
-        elif name.startswith(":"):  # overrides on top of the recorded name (which may carry overrides itself)
-            base, extra = recorded or "cpu_default", name[1:].strip(",")
-            name = base if not extra else base + ("," if ":" in base else ":") + extra
-        return get_config(name)
+        if name is not None and not name.startswith(":"):
+            return get_config(name)
+        base = recorded if isinstance(recorded, Config) else get_config(recorded or "cpu_default")
+        return apply_overrides(base, (name or ":")[1:].strip(","))
     except (KeyError, TypeError, ValueError) as e:
-        raise DatasetError(f"unusable config {name!r}: {e.args[0] if e.args else e}", file=str(where),
-                           field="config", value=name) from None
+        shown = name if name and not name.startswith(":") else f"{getattr(recorded, 'name', recorded)}{name or ''}"
+        raise DatasetError(f"unusable config {shown!r}: {e.args[0] if e.args else e}", file=str(where),
+                           field="config", value=shown) from None
 
 
 def _abstract(cfg):
