@@ -67,7 +67,7 @@ def main(argv=None):
     from pfjax.tracker.state import init_state
 
     model = load_model(args.checkpoint, args.config)
-    cfg, M = model.cfg, model.cfg.model.num_queries
+    cfg, M = model.cfg, model.cfg.model.num_fresh
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         scenes = load_scenes(args.dataroot, args.version, args.split, loader_config(cfg), progress=False)

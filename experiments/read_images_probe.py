@@ -5,13 +5,15 @@ real and with grey images: the centre error of the top-scoring box and of the ne
 nearest query's score and the best other score. Also the refined focal loss per 50-step window.
 
     python experiments/read_images_probe.py 400 --seed 0 --config ":multiview_pe=False"
+    python experiments/read_images_probe.py 400 --seed 0 --config ":multiview_pe=False,aux_2d=True,image_queries=4"
 
 A detector that reads the image puts its top box on the object (top error ~ nearest error, a score
 margin) and loses that on grey frames. One that does not gives every query the same score (the
 focal optimum for 1 object in 16 queries, ~0.195) and its top box lands anywhere (~50 m off).
 
 Results: BENCHMARKS.md "First results" (the plateau: refined focal ~0.715 until a sudden drop
-whose step varies from run to run).
+whose step varies from run to run; with image queries, model.image_queries, no plateau: 3 of 3
+seeds detect).
 """
 import argparse
 import json
@@ -55,7 +57,7 @@ def held_out(params, cfg, grey: bool):
     from pfjax.tracker.state import init_state
 
     fwd = jax.jit(lambda p, fr: frame_forward(p, cfg, init_state(cfg), fr, train=False)[0])
-    m = cfg.model.num_queries
+    m = cfg.model.num_fresh
     rows = []
     for i in range(1000, 1016):
         s = scene(i)
@@ -70,6 +72,23 @@ def held_out(params, cfg, grey: bool):
     return np.array(rows)
 
 
+def probe(steps: int, seed: int = 0, config: str = "", frames: int = 64):
+    """Train tiny_f1+config on ``frames`` toy frames -> (refined focal per 50 steps, held-out rows
+    on real images [16, 4], on grey images [16, 4]) (rows: see ``held_out``)."""
+    from pfjax.configs import get_config, override
+    from pfjax.tracker.run import load_model
+    from pfjax.train.loop import train
+
+    cfg = override(get_config("tiny_f1" + config), image_size=(W, H), total_steps=steps,
+                   checkpoint_every=steps, seed=seed)
+    wd = tempfile.mkdtemp()
+    train(cfg, workdir=wd, scenes=[scene(i) for i in range(frames)], steps=steps, progress=False)
+    rows = [json.loads(ln) for ln in open(wd + "/metrics.jsonl")]
+    curve = [float(np.mean([r["refined_cls"] for r in rows[i:i + 50]])) for i in range(0, len(rows), 50)]
+    params = load_model(wd).params
+    return curve, held_out(params, cfg, grey=False), held_out(params, cfg, grey=True)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("steps", type=int, nargs="?", default=400, help="training steps (default 400)")
@@ -77,21 +96,10 @@ def main(argv=None):
     ap.add_argument("--config", default="", help='overrides on tiny_f1, e.g. ":multiview_pe=False"')
     args = ap.parse_args(argv)
 
-    from pfjax.configs import get_config, override
-    from pfjax.tracker.run import load_model
-    from pfjax.train.loop import train
-
-    cfg = override(get_config("tiny_f1" + args.config), image_size=(W, H), total_steps=args.steps,
-                   checkpoint_every=args.steps, seed=args.seed)
-    wd = tempfile.mkdtemp()
-    train(cfg, workdir=wd, scenes=[scene(i) for i in range(64)], steps=args.steps, progress=False)
-    rows = [json.loads(ln) for ln in open(wd + "/metrics.jsonl")]
-    curve = [np.mean([r["refined_cls"] for r in rows[i:i + 50]]) for i in range(0, len(rows), 50)]
+    curve, real, grey = probe(args.steps, args.seed, args.config)
     print(f"config tiny_f1{args.config} seed {args.seed}, {args.steps} steps; refined focal per 50 steps:",
           " ".join(f"{c:.3f}" for c in curve))
-    params = load_model(wd).params
-    for name in ("real", "grey"):
-        e = held_out(params, cfg, grey=name == "grey")
+    for name, e in (("real", real), ("grey", grey)):
         print(f"  {name}: top box err median {np.median(e[:, 0]):.2f} m (within 3 m: {np.mean(e[:, 0] < 3):.2f}); "
               f"nearest query err {np.median(e[:, 1]):.2f} m; nearest's score {np.median(e[:, 2]):.3f}, "
               f"best other {np.median(e[:, 3]):.3f}")

@@ -76,7 +76,15 @@ class ModelConfig(_Replace):
     # pfjax.train.aux2d, as Focal-PETR / StreamPETR supervise image features. For backbones trained
     # from scratch (no pretrained weights exist here); unused at inference.
     aux_2d: bool = False
+    # pfjax option, not in the paper (pfjax.models.image_queries): P more fresh queries per frame,
+    # lifted from the P camera tokens the aux 2-D head scores highest (needs aux_2d); 0 = off.
+    image_queries: int = 0
     backbone: BackboneConfig = BackboneConfig()
+
+    @property
+    def num_fresh(self) -> int:
+        """Fresh detection queries per frame: M learned + P image queries."""
+        return self.num_queries + self.image_queries
 
 
 @dataclasses.dataclass(frozen=True)

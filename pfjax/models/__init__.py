@@ -8,8 +8,10 @@
   motion [M+K, F, 2], features, refs, queue, valid).
 
 One file per paper component: backbone.py, petr.py, decoder.py, heads.py,
-past_reasoning.py, future_reasoning.py, pftrack.py (composer). See pfjax/tracker/__init__.py
-for the tracker API built on it.
+past_reasoning.py, future_reasoning.py, pftrack.py (composer); image_queries.py is a pfjax
+option (fresh queries lifted from the camera tokens, ``model.image_queries``), not in the paper.
+M above is ``cfg.model.num_fresh`` (learned + image queries). See pfjax/tracker/__init__.py for
+the tracker API built on it.
 """
 from pfjax.models.heads import box_ref, decode_box, denormalize_centre, normalize_centre
 from pfjax.models.pftrack import FrameOutputs, PFTrack, apply_model, dummy_frame, frame_forward, init

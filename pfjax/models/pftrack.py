@@ -16,6 +16,7 @@ from pfjax.models.backbone import make_backbone, normalize_images
 from pfjax.models.decoder import PETRDecoder
 from pfjax.models.future_reasoning import MotionHead
 from pfjax.models.heads import Aux2DHead, ClsHead, RegHead, box_ref, decode_box
+from pfjax.models.image_queries import lift_image_queries
 from pfjax.models.past_reasoning import CrossFrameAttention, CrossObjectAttention, TrackRefinement
 from pfjax.models.petr import MultiviewEmbedding, PositionEmbedding3D, QueryPositionEmbedding
 
@@ -52,6 +53,8 @@ class PFTrack(nn.Module):
 
     def setup(self):
         c = self.cfg
+        if c.image_queries and not c.aux_2d:
+            raise ValueError(f"model.image_queries={c.image_queries} needs model.aux_2d=True (its 2-D head picks the tokens)")
         C = c.embed_dim
         self.backbone = make_backbone(c.backbone)
         self.input_proj = nn.Dense(C)
@@ -85,7 +88,7 @@ class PFTrack(nn.Module):
         caller: dead slots hold zeros) -> dict of FrameOutputs fields."""
         c = self.cfg
         pc = tuple(c.pc_range)
-        M, K, C = c.num_queries, track_feat.shape[0], c.embed_dim
+        M, K, C = c.num_fresh, track_feat.shape[0], c.embed_dim
         # Camera tokens with PETR 3-D position embedding (keys only).
         fmap = self.input_proj(self.backbone(normalize_images(images)))    # [N, h, w, C]
         n, h, w, _ = fmap.shape
@@ -93,9 +96,15 @@ class PFTrack(nn.Module):
         if c.multiview_pe:
             mem_pos = mem_pos + self.multiview_embedding(n, h, w)
         memory, mem_pos = fmap.reshape(n * h * w, C), mem_pos.reshape(n * h * w, C)
-        # Queries: [M fresh ; K track slots].
-        x = jnp.concatenate([jnp.zeros((M, C), fmap.dtype), track_feat], 0)
-        ref = jnp.concatenate([self.det_ref, track_ref], 0)
+        image_logits = self.aux_2d_head(fmap) if c.aux_2d else None        # [N, h, w, 10 + 1]
+        # Queries: [M fresh (learned, then image queries) ; K track slots].
+        det_x, det_ref = jnp.zeros((c.num_queries, C), fmap.dtype), self.det_ref
+        if c.image_queries:
+            img_x, img_ref = lift_image_queries(image_logits, memory, lidar2img, c.image_queries, c.stride,
+                                                (c.depth_start, c.depth_max), pc)
+            det_x, det_ref = jnp.concatenate([det_x, img_x], 0), jnp.concatenate([det_ref, img_ref], 0)
+        x = jnp.concatenate([det_x, track_feat], 0)
+        ref = jnp.concatenate([det_ref, track_ref], 0)
         valid = jnp.concatenate([jnp.ones((M,), bool), track_valid], 0)
         dec = self.decoder(x, self.query_pe(ref), memory, mem_pos, valid, train)   # [L, Q, C]
         logits = self.cls_head(dec)
@@ -132,7 +141,7 @@ class PFTrack(nn.Module):
             motion=motion, decoded_features=decoded, features=f, query_ref=ref,
             refined_ref=jnp.clip(box_ref(r_boxes, pc), 0.0, 1.0), queue_feat=queue,
             queue_mask=queue_mask, valid=valid,
-            image_logits=self.aux_2d_head(fmap) if c.aux_2d else None)
+            image_logits=image_logits)
 
 
 def dummy_track_inputs(cfg):

@@ -35,7 +35,7 @@ K_DET = 300
 
 def select(cfg, out, k_det: int = K_DET) -> dict:
     """FrameOutputs of one frame -> the fresh queries' top ``k_det`` detections (fixed shape)."""
-    M = cfg.model.num_queries
+    M = cfg.model.num_fresh
     scores = out.scores[:M]
     n = min(k_det, M)
     top, idx = jax.lax.top_k(scores, n)

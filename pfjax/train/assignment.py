@@ -78,7 +78,7 @@ def next_state(cfg, state, outputs, refined_index, gt_ids):
     """-> (TrackerState with the matched queries written, slot_gt [K]); ``overflow`` sticky."""
     from pfjax.tracker import write_tracks
 
-    source, new_track, overflow = track_sources(refined_index, outputs.scores, num_queries=cfg.model.num_queries)
+    source, new_track, overflow = track_sources(refined_index, outputs.scores, num_queries=cfg.model.num_fresh)
     state = write_tracks(state, outputs, source, new_track=new_track)
     state = state.replace(overflow=state.overflow | overflow, frame_index=state.frame_index + 1)
     return state, slot_instances(source, refined_index, gt_ids)

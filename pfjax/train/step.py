@@ -52,7 +52,7 @@ def frame_loss(outputs, live, slot_gt, targets, cfg, lidar2img=None):
     """One frame -> (dict of loss terms, refined_index [Q], num_pos). ``lidar2img`` [N, 4, 4] is
     needed only for the auxiliary 2-D term (``model.aux_2d``)."""
     t = cfg.train
-    m = cfg.model.num_queries
+    m = cfg.model.num_fresh
     layer_index, refined_index = assignment.assign(outputs, live, slot_gt, targets, num_queries=m,
                                                    strategy=t.matcher, cls_weight=t.cls_weight,
                                                    l1_weight=t.l1_weight)
