@@ -99,3 +99,24 @@ def test_attention_locality_runs_and_uniform_attention_scores_one(tiny_world, ru
                     "--frames", "1", "--radius", "60"]) == 0
     out = capsys.readouterr().out
     assert "layer 0: on-ray attention mass" in out and "locality x" in out
+
+
+def test_image_dependence_reports_the_image_queries(tiny_world, tmp_path, capsys):
+    """experiments/image_dependence.py on a random tiny model with image queries: the extra line."""
+    import jax
+    import orbax.checkpoint as ocp
+
+    import image_dependence
+    from pfjax import models
+
+    config = "tiny:aux_2d=True,image_queries=4"
+    params = models.init(jax.random.PRNGKey(0), common.make_config(config))
+    (tmp_path / "config.json").write_text(json.dumps(dict(config_name=config)))
+    ckpt = ocp.StandardCheckpointer()
+    ckpt.save((tmp_path / "checkpoints" / "1" / "params").absolute(), params)
+    ckpt.wait_until_finished()
+    root, version = tiny_world
+    assert image_dependence.main(["--checkpoint", str(tmp_path), "--config", config, "--dataroot", str(root),
+                                  "--version", version, "--frames", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "recall@2m of the top-N boxes" in out and "image queries (4 of 20)" in out

@@ -12,7 +12,7 @@ import pytest
 from pfjax.configs import get_config, override
 from pfjax.geometry import project_points
 from pfjax.models.heads import denormalize_centre
-from pfjax.models.image_queries import lift_image_queries
+from pfjax.models.image_queries import lift_image_queries, local_peaks
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import train_synthetic as syn  # noqa: E402
@@ -37,6 +37,20 @@ def test_lifted_reference_points_project_back_onto_their_tokens_at_the_predicted
         uv, d = project_points(l2i[cam], p[None].astype(np.float64))
         np.testing.assert_allclose(uv[0], [(col + 0.5) * stride, (row + 0.5) * stride], atol=1e-2)
         np.testing.assert_allclose(d[0], np.exp(logits[cam, row, col, -1]), rtol=1e-4)
+
+
+def test_peaks_keep_one_token_per_blob():
+    score = np.full((2, 5, 6), -5.0, np.float32)
+    score[0, 1:4, 1:4] = [[1, 2, 1], [2, 3, 2], [1, 2, 1]]              # one blob, max at (2, 2)
+    score[1, 0, 5] = 0.5                                               # a lone token on camera 1
+    peaks = np.asarray(local_peaks(jnp.asarray(score)))
+    assert set(zip(*np.nonzero(peaks > -5))) == {(0, 2, 2), (1, 0, 5)}   # the blob's neighbours are out
+    logits = np.zeros((2, 5, 6, 2), np.float32)
+    logits[..., 0], logits[..., 1] = score, np.log(10.0)
+    memory = np.arange(60, dtype=np.float32)[:, None]
+    content, _ = lift_image_queries(jnp.asarray(logits), jnp.asarray(memory), jnp.asarray(syn.cameras(96, 80, 50.0)),
+                                    2, 16, (1.0, 61.2), PC, peaks=True)
+    assert sorted(np.asarray(content[:, 0]).astype(int).tolist()) == [0 * 30 + 2 * 6 + 2, 1 * 30 + 0 * 6 + 5]
 
 
 def test_image_queries_need_the_2d_head_and_add_fresh_queries():

@@ -79,6 +79,7 @@ class ModelConfig(_Replace):
     # pfjax option, not in the paper (pfjax.models.image_queries): P more fresh queries per frame,
     # lifted from the P camera tokens the aux 2-D head scores highest (needs aux_2d); 0 = off.
     image_queries: int = 0
+    image_query_peaks: bool = False    # ... from the local maxima of the 2-D score map only (measured: BENCHMARKS.md)
     backbone: BackboneConfig = BackboneConfig()
 
     @property

@@ -101,7 +101,7 @@ class PFTrack(nn.Module):
         det_x, det_ref = jnp.zeros((c.num_queries, C), fmap.dtype), self.det_ref
         if c.image_queries:
             img_x, img_ref = lift_image_queries(image_logits, memory, lidar2img, c.image_queries, c.stride,
-                                                (c.depth_start, c.depth_max), pc)
+                                                (c.depth_start, c.depth_max), pc, c.image_query_peaks)
             det_x, det_ref = jnp.concatenate([det_x, img_x], 0), jnp.concatenate([det_ref, img_ref], 0)
         x = jnp.concatenate([det_x, track_feat], 0)
         ref = jnp.concatenate([det_ref, track_ref], 0)
