@@ -3,7 +3,6 @@
 # continues where it stopped (training resumes from its checkpoints; a finished stage is skipped).
 #
 #   nohup nice -n -5 bash experiments/first_results.sh > /work/runs/first_results.log 2>&1 &
-#   F1_STEPS=2500 bash experiments/first_results.sh    # stop f1 early (its schedule stays 4000 steps)
 #   STAGES="eval tables" bash experiments/first_results.sh
 #
 # Stages: f1 (detector, cpu_default f1) -> f3 (tracker, from f1) -> eval (f1 detection mAP/NDS,
@@ -18,38 +17,43 @@ TRAIN=${TRAIN:-/work/worlds/train_s1}
 VAL=${VAL:-/work/worlds/val_s2}
 OUT=${OUT:-/work/results}
 V=v1.0-trainval
-F1_STEPS=${F1_STEPS:-4000}
+F1_STEPS=${F1_STEPS:-1491}
 STAGES=${STAGES:-"f1 f3 eval tables variants"}
 mkdir -p "$OUT"
 has() { [[ " $STAGES " == *" $1 "* ]]; }
 say() { echo "[first_results $(date +%H:%M:%S)] $*"; }
 
 if has f1; then
-  say "f1 -> $RUNS/f1_q500 (to step $F1_STEPS)"
-  pfjax train --config f1 --dataroot "$TRAIN" --version $V --workdir "$RUNS/f1_q500" --steps "$F1_STEPS" --no-progress
+  # The detector as it was trained (BENCHMARKS.md "First results"): three legs, each --init from the last.
+  say "f1 leg 1 -> $RUNS/f1_q500 (sessions 2-4 recipe, to step $F1_STEPS of a 4000-step schedule)"
+  pfjax train --config "f1:multiview_pe=False,valid_flag=False" --dataroot "$TRAIN" --version $V --workdir "$RUNS/f1_q500" --steps "$F1_STEPS" --no-progress
+  say "f1 leg 2 -> $RUNS/f1_align (+ the released code's multiview PE / valid flag, + pe_align; 300 of 2600 steps)"
+  pfjax train --config "f1:total_steps=2600,pe_align_weight=1.0" --dataroot "$TRAIN" --version $V --workdir "$RUNS/f1_align" --init "$RUNS/f1_q500" --steps 300 --no-progress
+  say "f1 leg 3 -> $RUNS/f1_img (+ 150 image queries; 600 steps)"
+  pfjax train --config "f1:total_steps=600,pe_align_weight=1.0,image_queries=150" --dataroot "$TRAIN" --version $V --workdir "$RUNS/f1_img" --init "$RUNS/f1_align" --no-progress
 fi
 if has f3; then
-  say "f3 -> $RUNS/f3_q500"
-  pfjax train --config f3 --dataroot "$TRAIN" --version $V --workdir "$RUNS/f3_q500" --init "$RUNS/f1_q500" --no-progress
+  say "f3 -> $RUNS/f3_img"
+  pfjax train --config "f3:image_queries=150" --dataroot "$TRAIN" --version $V --workdir "$RUNS/f3_img" --init "$RUNS/f1_img" --no-progress
 fi
 if has eval; then
   say "eval on $VAL val"
-  python experiments/detection_f1.py --checkpoint "$RUNS/f1_q500" --dataroot "$VAL" --split val | tee "$OUT/detection_f1.txt"
-  python experiments/image_dependence.py --checkpoint "$RUNS/f1_q500" --dataroot "$VAL" | tee "$OUT/image_dependence_f1.txt"
-  pfjax track --checkpoint "$RUNS/f3_q500" --dataroot "$VAL" --version $V --split val --out "$OUT/f3_val_s2.json"
+  python experiments/detection_f1.py --checkpoint "$RUNS/f1_img" --dataroot "$VAL" --split val | tee "$OUT/detection_f1.txt"
+  python experiments/image_dependence.py --checkpoint "$RUNS/f1_img" --dataroot "$VAL" | tee "$OUT/image_dependence_f1.txt"
+  pfjax track --checkpoint "$RUNS/f3_img" --dataroot "$VAL" --version $V --split val --out "$OUT/f3_val_s2.json"
   pfjax eval --dataroot "$VAL" --version $V --split val --results "$OUT/f3_val_s2.json" --out "$OUT/f3_val_s2_metrics" | tee "$OUT/f3_val_s2_eval.txt"
 fi
 if has tables; then
   say "inference-only tables"
-  python experiments/forecasting.py --checkpoint "$RUNS/f3_q500" --dataroot "$VAL"
-  python experiments/extension_sweep.py --checkpoint "$RUNS/f3_q500" --dataroot "$VAL"
-  python experiments/output_policy.py --checkpoint "$RUNS/f3_q500" --dataroot "$VAL"
-  python experiments/tbd_baselines.py --checkpoint "$RUNS/f1_q500" --pftrack "$OUT/f3_val_s2.json"
+  python experiments/forecasting.py --checkpoint "$RUNS/f3_img" --dataroot "$VAL"
+  python experiments/extension_sweep.py --checkpoint "$RUNS/f3_img" --dataroot "$VAL"
+  python experiments/output_policy.py --checkpoint "$RUNS/f3_img" --dataroot "$VAL"
+  python experiments/tbd_baselines.py --checkpoint "$RUNS/f1_img" --pftrack "$OUT/f3_val_s2.json"
 fi
 if has variants; then
   say "trained-variant tables"
   for t in ablation prediction_length attention; do
-    python experiments/$t.py --f1 "$RUNS/f1_q500" --runs-dir "$RUNS/variants" --steps 150
+    python experiments/$t.py --f1 "$RUNS/f1_img" --runs-dir "$RUNS/variants" --steps 150
   done
 fi
 say "done"
