@@ -74,7 +74,7 @@ class ModelConfig(_Replace):
     # pfjax option, not in the paper: a per-token 2-D head on the camera features (class of the
     # front-most GT box whose projection covers the token + log depth of its centre), trained by
     # pfjax.train.aux2d, as Focal-PETR / StreamPETR supervise image features. For backbones trained
-    # from scratch (no pretrained weights exist here); unused at inference.
+    # from scratch (no pretrained weights exist here); at inference used only by image_queries.
     aux_2d: bool = False
     # pfjax option, not in the paper (pfjax.models.image_queries): P more fresh queries per frame,
     # lifted from the P camera tokens the aux 2-D head scores highest (needs aux_2d); 0 = off.
