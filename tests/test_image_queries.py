@@ -1,23 +1,17 @@
 """model.image_queries (pfjax.models.image_queries): the geometry of the lift and the model wiring.
 (That it makes the toy detector read images is measured by experiments/read_images_probe.py,
 ~100 s a run: too slow for the suite; BENCHMARKS.md "Session 5".)"""
-import sys
-from pathlib import Path
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import train_synthetic as syn
+from pfjax.classes import PC_RANGE as PC
 from pfjax.configs import get_config, override
 from pfjax.geometry import project_points
 from pfjax.models.heads import denormalize_centre
 from pfjax.models.image_queries import lift_image_queries, local_peaks
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import train_synthetic as syn  # noqa: E402
-
-PC = (-51.2, -51.2, -5.0, 51.2, 51.2, 3.0)
 
 
 def test_lifted_reference_points_project_back_onto_their_tokens_at_the_predicted_depth():
