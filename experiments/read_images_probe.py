@@ -72,8 +72,8 @@ def held_out(params, cfg, grey: bool):
     return np.array(rows)
 
 
-def probe(steps: int, seed: int = 0, config: str = "", frames: int = 64):
-    """Train tiny_f1+config on ``frames`` toy frames -> (refined focal per 50 steps, held-out rows
+def probe(steps: int, seed: int = 0, config: str = ""):
+    """Train tiny_f1+config on the 64 toy frames -> (refined focal per 50 steps, held-out rows
     on real images [16, 4], on grey images [16, 4]) (rows: see ``held_out``)."""
     from pfjax.configs import get_config, override
     from pfjax.tracker.run import load_model
@@ -82,7 +82,7 @@ def probe(steps: int, seed: int = 0, config: str = "", frames: int = 64):
     cfg = override(get_config("tiny_f1" + config), image_size=(W, H), total_steps=steps,
                    checkpoint_every=steps, seed=seed)
     wd = tempfile.mkdtemp()
-    train(cfg, workdir=wd, scenes=[scene(i) for i in range(frames)], steps=steps, progress=False)
+    train(cfg, workdir=wd, scenes=[scene(i) for i in range(64)], steps=steps, progress=False)
     rows = [json.loads(ln) for ln in open(wd + "/metrics.jsonl")]
     curve = [float(np.mean([r["refined_cls"] for r in rows[i:i + 50]])) for i in range(0, len(rows), 50)]
     params = load_model(wd).params
