@@ -80,6 +80,10 @@ class ModelConfig(_Replace):
     # lifted from the P camera tokens the aux 2-D head scores highest (needs aux_2d); 0 = off.
     image_queries: int = 0
     image_query_peaks: bool = False    # ... from the local maxima of the 2-D score map only (measured: BENCHMARKS.md)
+    # pfjax option, not in the paper (pfjax.models.point_sampling, DETR3D's feature sampling): each
+    # query's content starts from the camera features (and aux 2-D outputs) under its reference point.
+    point_sampling: bool = False
+    point_sampling_layers: bool = False   # ... and again after every decoder layer, under its boxes (DETR3D)
     backbone: BackboneConfig = BackboneConfig()
 
     @property

@@ -66,7 +66,9 @@ class DecoderLayer(nn.Module):
 
 class PETRDecoder(nn.Module):
     """L decoder layers over all camera tokens; returns every layer's output after the
-    shared final LayerNorm: [L, Q, C]. Reference points are not refined between layers."""
+    shared final LayerNorm: [L, Q, C]. Reference points are not refined between layers.
+    ``between(i, out_i) -> [Q, C]``, when given, is added to the queries after layer i < L - 1
+    (pfjax's point sampling at each layer's boxes; PETR has none)."""
     embed_dim: int
     num_heads: int
     ffn_dim: int
@@ -74,7 +76,7 @@ class PETRDecoder(nn.Module):
     num_layers: int
 
     @nn.compact
-    def __call__(self, x, query_pos, memory, mem_pos, query_valid, train):
+    def __call__(self, x, query_pos, memory, mem_pos, query_valid, train, between=None):
         self_mask = jnp.broadcast_to(query_valid[None, :], (x.shape[0], x.shape[0]))
         final_norm = nn.LayerNorm(name="final_norm")
         outs = []
@@ -82,4 +84,6 @@ class PETRDecoder(nn.Module):
             x = DecoderLayer(self.embed_dim, self.num_heads, self.ffn_dim, self.dropout,
                              name=f"layer{i}")(x, query_pos, memory, mem_pos, self_mask, None, train)
             outs.append(final_norm(x))
+            if between is not None and i < self.num_layers - 1:
+                x = x + between(i, outs[-1])
         return jnp.stack(outs)

@@ -15,10 +15,11 @@ from flax import struct
 from pfjax.models.backbone import make_backbone, normalize_images
 from pfjax.models.decoder import PETRDecoder
 from pfjax.models.future_reasoning import MotionHead
-from pfjax.models.heads import Aux2DHead, ClsHead, RegHead, box_ref, decode_box
+from pfjax.models.heads import CENTRE, Aux2DHead, ClsHead, RegHead, box_ref, decode_box, denormalize_centre
 from pfjax.models.image_queries import lift_image_queries
 from pfjax.models.past_reasoning import CrossFrameAttention, CrossObjectAttention, TrackRefinement
 from pfjax.models.petr import MultiviewEmbedding, PositionEmbedding3D, QueryPositionEmbedding
+from pfjax.models.point_sampling import PointSampling
 
 
 @struct.dataclass
@@ -77,6 +78,8 @@ class PFTrack(nn.Module):
             self.track_refinement = TrackRefinement(C, c.num_classes, tuple(c.pc_range))
         if c.aux_2d:
             self.aux_2d_head = Aux2DHead(c.num_classes)
+        if c.point_sampling:
+            self.point_sampling = PointSampling(C, c.stride)
         if c.prediction:
             md = c.motion_dim or C
             self.motion_head = MotionHead(md, max(1, min(c.num_heads, md // 8)), c.motion_ffn_dim or c.ffn_dim,
@@ -106,7 +109,14 @@ class PFTrack(nn.Module):
         x = jnp.concatenate([det_x, track_feat], 0)
         ref = jnp.concatenate([det_ref, track_ref], 0)
         valid = jnp.concatenate([jnp.ones((M,), bool), track_valid], 0)
-        dec = self.decoder(x, self.query_pe(ref), memory, mem_pos, valid, train)   # [L, Q, C]
+        between = None
+        if c.point_sampling:   # features under each query's reference point (and each layer's boxes)
+            sample = functools.partial(self.point_sampling, fmap, image_logits, lidar2img)
+            x = x + sample(denormalize_centre(ref, pc))
+            if c.point_sampling_layers:
+                def between(i, out):
+                    return sample(decode_box(self.reg_head(out), ref, pc)[:, CENTRE])
+        dec = self.decoder(x, self.query_pe(ref), memory, mem_pos, valid, train, between)   # [L, Q, C]
         logits = self.cls_head(dec)
         boxes = decode_box(self.reg_head(dec), ref[None], pc)
         decoded = dec[-1]
