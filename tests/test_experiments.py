@@ -120,3 +120,25 @@ def test_image_dependence_reports_the_image_queries(tiny_world, tmp_path, capsys
                                   "--version", version, "--frames", "1"]) == 0
     out = capsys.readouterr().out
     assert "recall@2m of the top-N boxes" in out and "image queries (4 of 20)" in out
+
+
+def test_sampling_signal_reads_out_the_2d_head(tiny_world, tmp_path, capsys):
+    """experiments/sampling_signal.py on a random tiny model with the aux 2-D head: its three lines."""
+    import jax
+    import orbax.checkpoint as ocp
+
+    import sampling_signal
+    from pfjax import models
+
+    config = "tiny:aux_2d=True,point_sampling=True"
+    params = models.init(jax.random.PRNGKey(0), common.make_config(config))
+    (tmp_path / "config.json").write_text(json.dumps(dict(config_name=config)))
+    ckpt = ocp.StandardCheckpointer()
+    ckpt.save((tmp_path / "checkpoints" / "1" / "params").absolute(), params)
+    ckpt.wait_until_finished()
+    root, version = tiny_world
+    assert sampling_signal.main(["--checkpoint", str(tmp_path), "--config", config, "--dataroot", str(root),
+                                 "--version", version, "--frames", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "AUC of the model's score" in out and "at the box centre" in out and "2-D head depth at" in out
+    assert sampling_signal.auc(np.array([0.1, 0.2, 0.9, 0.8]), np.array([False, False, True, True])) == 1.0

@@ -76,6 +76,10 @@ class ModelConfig(_Replace):
     # pfjax.train.aux2d, as Focal-PETR / StreamPETR supervise image features. For backbones trained
     # from scratch (no pretrained weights exist here); at inference used only by image_queries.
     aux_2d: bool = False
+    # pfjax option: the aux 2-D head reads the tokens' 3-D position embedding too (a per-token linear
+    # head on translation-equivariant CNN features cannot tell a token's row, i.e. the ground-plane
+    # depth cue); no new parameters.
+    aux_2d_pe: bool = False
     # pfjax option, not in the paper (pfjax.models.image_queries): P more fresh queries per frame,
     # lifted from the P camera tokens the aux 2-D head scores highest (needs aux_2d); 0 = off.
     image_queries: int = 0
