@@ -24,36 +24,41 @@ has() { [[ " $STAGES " == *" $1 "* ]]; }
 say() { echo "[first_results $(date +%H:%M:%S)] $*"; }
 
 if has f1; then
-  # The detector as it was trained (BENCHMARKS.md "First results"): three legs, each --init from the last.
+  # The detector as it was trained (BENCHMARKS.md "First results", "Session 6"): five legs, each --init from the last.
   say "f1 leg 1 -> $RUNS/f1_q500 (sessions 2-4 recipe, to step $F1_STEPS of a 4000-step schedule)"
   pfjax train --config "f1:multiview_pe=False,valid_flag=False" --dataroot "$TRAIN" --version $V --workdir "$RUNS/f1_q500" --steps "$F1_STEPS" --no-progress
-  say "f1 leg 2 -> $RUNS/f1_align (+ the released code's multiview PE / valid flag, + pe_align; 300 of 2600 steps)"
-  pfjax train --config "f1:total_steps=2600,pe_align_weight=1.0" --dataroot "$TRAIN" --version $V --workdir "$RUNS/f1_align" --init "$RUNS/f1_q500" --steps 300 --no-progress
-  say "f1 leg 3 -> $RUNS/f1_img (+ 150 image queries; 600 steps)"
-  pfjax train --config "f1:total_steps=600,pe_align_weight=1.0,image_queries=150" --dataroot "$TRAIN" --version $V --workdir "$RUNS/f1_img" --init "$RUNS/f1_align" --no-progress
+  PS="multiview_pe=False,valid_flag=False,point_sampling=True"
+  say "f1 leg 2 -> $RUNS/f1_ps (+ point sampling under the reference points; 300 of 1500 steps)"
+  pfjax train --config "f1:$PS,total_steps=1500" --dataroot "$TRAIN" --version $V --workdir "$RUNS/f1_ps" --init "$RUNS/f1_q500" --steps 300 --no-progress
+  say "f1 leg 3 -> $RUNS/f1_psl (+ again under every layer's boxes; 400 of 1200 steps)"
+  pfjax train --config "f1:$PS,point_sampling_layers=True,total_steps=1200,warmup_steps=50" --dataroot "$TRAIN" --version $V --workdir "$RUNS/f1_psl" --init "$RUNS/f1_ps/checkpoints/300" --steps 400 --no-progress
+  say "f1 leg 4 -> $RUNS/f1_ctl (300 steps; its A/B twin f1_pe added aux_2d_pe=True)"
+  pfjax train --config "f1:$PS,point_sampling_layers=True,total_steps=300,warmup_steps=20" --dataroot "$TRAIN" --version $V --workdir "$RUNS/f1_ctl" --init "$RUNS/f1_psl/checkpoints/400" --no-progress
+  say "f1 leg 5 -> $RUNS/f1_ps2 (1000 steps)"
+  pfjax train --config "f1:$PS,point_sampling_layers=True,total_steps=1000,warmup_steps=20" --dataroot "$TRAIN" --version $V --workdir "$RUNS/f1_ps2" --init "$RUNS/f1_ctl/checkpoints/300" --no-progress
 fi
 if has f3; then
-  say "f3 -> $RUNS/f3_img"
-  pfjax train --config "f3:image_queries=150" --dataroot "$TRAIN" --version $V --workdir "$RUNS/f3_img" --init "$RUNS/f1_img" --no-progress
+  say "f3 -> $RUNS/f3_ps"
+  pfjax train --config "f3:multiview_pe=False,valid_flag=False,point_sampling=True,point_sampling_layers=True" --dataroot "$TRAIN" --version $V --workdir "$RUNS/f3_ps" --init "$RUNS/f1_ps2" --no-progress
 fi
 if has eval; then
   say "eval on $VAL val"
-  python experiments/detection_f1.py --checkpoint "$RUNS/f1_img" --dataroot "$VAL" --split val | tee "$OUT/detection_f1.txt"
-  python experiments/image_dependence.py --checkpoint "$RUNS/f1_img" --dataroot "$VAL" | tee "$OUT/image_dependence_f1.txt"
-  pfjax track --checkpoint "$RUNS/f3_img" --dataroot "$VAL" --version $V --split val --out "$OUT/f3_val_s2.json"
+  python experiments/detection_f1.py --checkpoint "$RUNS/f1_ps2" --dataroot "$VAL" --split val | tee "$OUT/detection_f1.txt"
+  python experiments/image_dependence.py --checkpoint "$RUNS/f1_ps2" --dataroot "$VAL" | tee "$OUT/image_dependence_f1.txt"
+  pfjax track --checkpoint "$RUNS/f3_ps" --dataroot "$VAL" --version $V --split val --out "$OUT/f3_val_s2.json"
   pfjax eval --dataroot "$VAL" --version $V --split val --results "$OUT/f3_val_s2.json" --out "$OUT/f3_val_s2_metrics" | tee "$OUT/f3_val_s2_eval.txt"
 fi
 if has tables; then
   say "inference-only tables"
-  python experiments/forecasting.py --checkpoint "$RUNS/f3_img" --dataroot "$VAL"
-  python experiments/extension_sweep.py --checkpoint "$RUNS/f3_img" --dataroot "$VAL"
-  python experiments/output_policy.py --checkpoint "$RUNS/f3_img" --dataroot "$VAL"
-  python experiments/tbd_baselines.py --checkpoint "$RUNS/f1_img" --pftrack "$OUT/f3_val_s2.json"
+  python experiments/forecasting.py --checkpoint "$RUNS/f3_ps" --dataroot "$VAL"
+  python experiments/extension_sweep.py --checkpoint "$RUNS/f3_ps" --dataroot "$VAL"
+  python experiments/output_policy.py --checkpoint "$RUNS/f3_ps" --dataroot "$VAL"
+  python experiments/tbd_baselines.py --checkpoint "$RUNS/f1_ps2" --pftrack "$OUT/f3_val_s2.json"
 fi
 if has variants; then
   say "trained-variant tables"
   for t in ablation prediction_length attention; do
-    python experiments/$t.py --f1 "$RUNS/f1_img" --runs-dir "$RUNS/variants" --steps 150
+    python experiments/$t.py --f1 "$RUNS/f1_ps2" --runs-dir "$RUNS/variants" --steps 150
   done
 fi
 say "done"

@@ -55,10 +55,12 @@ def depth_errors(image_logits, lidar2img, centres, stride: int):
 
 
 def auc(score, positive):
-    """ROC AUC (Mann-Whitney U with average ranks for ties)."""
+    """ROC AUC (Mann-Whitney U with average ranks for ties); nan without both classes."""
     from scipy.stats import rankdata
 
     r, p = rankdata(score), positive.sum()
+    if p == 0 or p == len(positive):
+        return float("nan")
     return float((r[positive].sum() - p * (p + 1) / 2) / (p * (len(positive) - p)))
 
 

@@ -74,7 +74,7 @@ class ModelConfig(_Replace):
     # pfjax option, not in the paper: a per-token 2-D head on the camera features (class of the
     # front-most GT box whose projection covers the token + log depth of its centre), trained by
     # pfjax.train.aux2d, as Focal-PETR / StreamPETR supervise image features. For backbones trained
-    # from scratch (no pretrained weights exist here); at inference used only by image_queries.
+    # from scratch (no pretrained weights exist here); at inference used by image_queries and point_sampling.
     aux_2d: bool = False
     # pfjax option: the aux 2-D head reads the tokens' 3-D position embedding too (a per-token linear
     # head on translation-equivariant CNN features cannot tell a token's row, i.e. the ground-plane

@@ -12,7 +12,10 @@ decoder: its reference point is projected into every camera, the token map is sa
 
 where d_nq is the point's depth in camera n and aux_n the auxiliary 2-D head's class logits and
 log depth (``model.aux_2d``; left out without it), so "an object is drawn here *at my depth*" is one
-comparison away. The global cross-attention of the decoder is unchanged.
+comparison away. With ``model.point_sampling_layers`` the same module (shared weights) samples
+again after every decoder layer but the last, under that layer's box centres (DETR3D's iterative
+refinement; the reference point of a small object's query is often a token away from it). The
+global cross-attention of the decoder is unchanged. Measured: BENCHMARKS.md "Session 6".
 """
 from __future__ import annotations
 
