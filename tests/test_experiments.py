@@ -101,20 +101,26 @@ def test_attention_locality_runs_and_uniform_attention_scores_one(tiny_world, ru
     assert "layer 0: on-ray attention mass" in out and "locality x" in out
 
 
-def test_image_dependence_reports_the_image_queries(tiny_world, tmp_path, capsys):
-    """experiments/image_dependence.py on a random tiny model with image queries: the extra line."""
+def random_checkpoint(workdir, config):
+    """A training workdir holding one checkpoint of a randomly initialised ``config`` model."""
     import jax
     import orbax.checkpoint as ocp
 
-    import image_dependence
     from pfjax import models
 
-    config = "tiny:aux_2d=True,image_queries=4"
     params = models.init(jax.random.PRNGKey(0), common.make_config(config))
-    (tmp_path / "config.json").write_text(json.dumps(dict(config_name=config)))
+    (workdir / "config.json").write_text(json.dumps(dict(config_name=config)))
     ckpt = ocp.StandardCheckpointer()
-    ckpt.save((tmp_path / "checkpoints" / "1" / "params").absolute(), params)
+    ckpt.save((workdir / "checkpoints" / "1" / "params").absolute(), params)
     ckpt.wait_until_finished()
+
+
+def test_image_dependence_reports_the_image_queries(tiny_world, tmp_path, capsys):
+    """experiments/image_dependence.py on a random tiny model with image queries: the extra line."""
+    import image_dependence
+
+    config = "tiny:aux_2d=True,image_queries=4"
+    random_checkpoint(tmp_path, config)
     root, version = tiny_world
     assert image_dependence.main(["--checkpoint", str(tmp_path), "--config", config, "--dataroot", str(root),
                                   "--version", version, "--frames", "1"]) == 0
@@ -124,18 +130,10 @@ def test_image_dependence_reports_the_image_queries(tiny_world, tmp_path, capsys
 
 def test_sampling_signal_reads_out_the_2d_head(tiny_world, tmp_path, capsys):
     """experiments/sampling_signal.py on a random tiny model with the aux 2-D head: its three lines."""
-    import jax
-    import orbax.checkpoint as ocp
-
     import sampling_signal
-    from pfjax import models
 
     config = "tiny:aux_2d=True,point_sampling=True"
-    params = models.init(jax.random.PRNGKey(0), common.make_config(config))
-    (tmp_path / "config.json").write_text(json.dumps(dict(config_name=config)))
-    ckpt = ocp.StandardCheckpointer()
-    ckpt.save((tmp_path / "checkpoints" / "1" / "params").absolute(), params)
-    ckpt.wait_until_finished()
+    random_checkpoint(tmp_path, config)
     root, version = tiny_world
     assert sampling_signal.main(["--checkpoint", str(tmp_path), "--config", config, "--dataroot", str(root),
                                  "--version", version, "--frames", "2"]) == 0
