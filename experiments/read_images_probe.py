@@ -6,6 +6,7 @@ nearest query's score and the best other score. Also the refined focal loss per 
 
     python experiments/read_images_probe.py 400 --seed 0 --config ":multiview_pe=False"
     python experiments/read_images_probe.py 400 --seed 0 --config ":multiview_pe=False,aux_2d=True,image_queries=4"
+    python experiments/read_images_probe.py 400 --seed 0 --config ":multiview_pe=False,point_sampling=True,point_sampling_layers=True"
 
 A detector that reads the image puts its top box on the object (top error ~ nearest error, a score
 margin) and loses that on grey frames. One that does not gives every query the same score (the
@@ -13,7 +14,8 @@ focal optimum for 1 object in 16 queries, ~0.195) and its top box lands anywhere
 
 Results: BENCHMARKS.md "First results" (the plateau: refined focal ~0.715 until a sudden drop
 whose step varies from run to run; with image queries, model.image_queries, no plateau: 3 of 3
-seeds detect).
+seeds detect; with point sampling under every layer's boxes, model.point_sampling_layers, 3 of 3
+seeds detect with the widest margins: "Session 6").
 """
 import argparse
 import json
