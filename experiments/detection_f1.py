@@ -14,6 +14,7 @@ none above the 0.4 birth threshold.
 from __future__ import annotations
 
 import argparse
+import collections
 import warnings
 
 import numpy as np
@@ -29,6 +30,7 @@ def main(argv=None):
     args = p.parse_args(argv)
 
     from pfjax import tracker
+    from pfjax.classes import DETECTION_CLASSES
     from pfjax.data import load_scenes
     from pfjax.eval.detection import evaluate_detection
     from pfjax.eval.export import detection_submission
@@ -40,8 +42,11 @@ def main(argv=None):
         scenes = load_scenes(args.dataroot, args.version, args.split, loader_config(model.cfg))
     outputs = [tracker.detect_sequence(model.params, model.cfg, s.frames()) for s in scenes]
     scores = np.concatenate([np.asarray(o["scores"]) for o in outputs])          # [sum T, K_det]
+    labels = np.concatenate([np.asarray(o["labels"]) for o in outputs])
+    above = collections.Counter(DETECTION_CLASSES[int(k)] for k in labels[scores > 0.4])
     print(f"{model.source}: max score {scores.max():.3f}; per frame: "
-          + ", ".join(f">{t}: {(scores > t).sum(1).mean():.1f}" for t in (0.2, 0.3, 0.4)))
+          + ", ".join(f">{t}: {(scores > t).sum(1).mean():.1f}" for t in (0.2, 0.3, 0.4))
+          + "; boxes above 0.4 by class: " + (", ".join(f"{k} {v}" for k, v in above.most_common()) or "none"))
     r = evaluate_detection(args.dataroot, args.version, args.split, detection_submission(scenes, outputs))
     print(f"mAP {r['mean_ap']:.4f}  NDS {r['nd_score']:.4f}")
     print("AP: " + ", ".join(f"{k} {v:.3f}" for k, v in r["mean_dist_aps"].items()))
