@@ -25,15 +25,20 @@ import numpy as np
 from image_dependence import add_model_frame_args, frame_positions
 
 
+def tokens_under(lidar2img, points, h: int, w: int, stride: int):
+    """lidar2img [N, 4, 4], points [Q, 3] -> (row, col, depth, in view), each [N, Q]."""
+    from pfjax.geometry import project_points
+
+    uv, d = project_points(lidar2img, points)                              # [N, Q, 2], [N, Q]
+    col, row = np.floor(uv[..., 0] / stride).astype(int), np.floor(uv[..., 1] / stride).astype(int)
+    return row, col, d, (d > 0.5) & (col >= 0) & (col < w) & (row >= 0) & (row < h)
+
+
 def read_out(image_logits, lidar2img, points, stride: int):
     """image_logits [N, h, w, K + 1], lidar2img [N, 4, 4], points [Q, 3] -> (best max-class logit [Q],
     its depth gap [Q]); -10 / 5 where no camera sees the point."""
-    from pfjax.geometry import project_points
-
     n, h, w, _ = image_logits.shape
-    uv, d = project_points(lidar2img, points)                              # [N, Q, 2], [N, Q]
-    col, row = np.floor(uv[..., 0] / stride).astype(int), np.floor(uv[..., 1] / stride).astype(int)
-    seen = (d > 0.5) & (col >= 0) & (col < w) & (row >= 0) & (row < h)
+    row, col, d, seen = tokens_under(lidar2img, points, h, w, stride)
     tok = image_logits[np.arange(n)[:, None], row.clip(0, h - 1), col.clip(0, w - 1)]    # [N, Q, K + 1]
     logit = np.where(seen, tok[..., :-1].max(-1), -10.0)
     gap = np.where(seen, np.abs(tok[..., -1] - np.log(np.maximum(d, 0.5))), 5.0)
@@ -45,12 +50,9 @@ def read_out(image_logits, lidar2img, points, stride: int):
 def depth_errors(image_logits, lidar2img, centres, stride: int):
     """-> [G', 2] (true depth, the 2-D head's depth at the token under the centre) for every
     (camera, GT centre) pair in which the centre is in view."""
-    from pfjax.geometry import project_points
-
-    n, h, w, _ = image_logits.shape
-    uv, d = project_points(lidar2img, centres)
-    col, row = np.floor(uv[..., 0] / stride).astype(int), np.floor(uv[..., 1] / stride).astype(int)
-    cam, g = np.nonzero((d > 0.5) & (col >= 0) & (col < w) & (row >= 0) & (row < h))
+    _, h, w, _ = image_logits.shape
+    row, col, d, seen = tokens_under(lidar2img, centres, h, w, stride)
+    cam, g = np.nonzero(seen)
     return np.stack([d[cam, g], np.exp(image_logits[cam, row[cam, g], col[cam, g], -1])], -1)
 
 

@@ -101,8 +101,9 @@ def test_attention_locality_runs_and_uniform_attention_scores_one(tiny_world, ru
     assert "layer 0: on-ray attention mass" in out and "locality x" in out
 
 
-def random_checkpoint(workdir, config):
-    """A training workdir holding one checkpoint of a randomly initialised ``config`` model."""
+def random_model_args(workdir, config, tiny_world):
+    """Saves one checkpoint of a randomly initialised ``config`` model as a training workdir ->
+    the --checkpoint / --config / --dataroot / --version arguments of the model-reading scripts."""
     import jax
     import orbax.checkpoint as ocp
 
@@ -113,17 +114,16 @@ def random_checkpoint(workdir, config):
     ckpt = ocp.StandardCheckpointer()
     ckpt.save((workdir / "checkpoints" / "1" / "params").absolute(), params)
     ckpt.wait_until_finished()
+    root, version = tiny_world
+    return ["--checkpoint", str(workdir), "--config", config, "--dataroot", str(root), "--version", version]
 
 
 def test_image_dependence_reports_the_image_queries(tiny_world, tmp_path, capsys):
     """experiments/image_dependence.py on a random tiny model with image queries: the extra line."""
     import image_dependence
 
-    config = "tiny:aux_2d=True,image_queries=4"
-    random_checkpoint(tmp_path, config)
-    root, version = tiny_world
-    assert image_dependence.main(["--checkpoint", str(tmp_path), "--config", config, "--dataroot", str(root),
-                                  "--version", version, "--frames", "1"]) == 0
+    args = random_model_args(tmp_path, "tiny:aux_2d=True,image_queries=4", tiny_world)
+    assert image_dependence.main(args + ["--frames", "1"]) == 0
     out = capsys.readouterr().out
     assert "recall@2m of the top-N boxes" in out and "image queries (4 of 20)" in out
 
@@ -132,11 +132,8 @@ def test_sampling_signal_reads_out_the_2d_head(tiny_world, tmp_path, capsys):
     """experiments/sampling_signal.py on a random tiny model with the aux 2-D head: its three lines."""
     import sampling_signal
 
-    config = "tiny:aux_2d=True,point_sampling=True"
-    random_checkpoint(tmp_path, config)
-    root, version = tiny_world
-    assert sampling_signal.main(["--checkpoint", str(tmp_path), "--config", config, "--dataroot", str(root),
-                                 "--version", version, "--frames", "2"]) == 0
+    args = random_model_args(tmp_path, "tiny:aux_2d=True,point_sampling=True", tiny_world)
+    assert sampling_signal.main(args + ["--frames", "2"]) == 0
     out = capsys.readouterr().out
     assert "AUC of the model's score" in out and "at the box centre" in out and "2-D head depth at" in out
     assert sampling_signal.auc(np.array([0.1, 0.2, 0.9, 0.8]), np.array([False, False, True, True])) == 1.0

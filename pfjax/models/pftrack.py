@@ -98,10 +98,10 @@ class PFTrack(nn.Module):
         mem_pos = self.position_embedding(lidar2img.astype(jnp.float32), h, w)
         if c.multiview_pe:
             mem_pos = mem_pos + self.multiview_embedding(n, h, w)
-        memory, mem_pos = fmap.reshape(n * h * w, C), mem_pos.reshape(n * h * w, C)
         image_logits = None
         if c.aux_2d:   # [N, h, w, 10 + 1]; with aux_2d_pe the head also sees where each token's ray points
-            image_logits = self.aux_2d_head(fmap + mem_pos.reshape(fmap.shape) if c.aux_2d_pe else fmap)
+            image_logits = self.aux_2d_head(fmap + mem_pos if c.aux_2d_pe else fmap)
+        memory, mem_pos = fmap.reshape(n * h * w, C), mem_pos.reshape(n * h * w, C)
         # Queries: [M fresh (learned, then image queries) ; K track slots].
         det_x, det_ref = jnp.zeros((c.num_queries, C), fmap.dtype), self.det_ref
         if c.image_queries:
