@@ -137,3 +137,20 @@ def test_sampling_signal_reads_out_the_2d_head(tiny_world, tmp_path, capsys):
     out = capsys.readouterr().out
     assert "AUC of the model's score" in out and "at the box centre" in out and "2-D head depth at" in out
     assert sampling_signal.auc(np.array([0.1, 0.2, 0.9, 0.8]), np.array([False, False, True, True])) == 1.0
+
+
+def test_record_threshold_tunes_on_one_split_and_reports_another(tiny_world, tmp_path, capsys):
+    """experiments/record_threshold.py: the tuning rule, and the table (tuning rows + eval rows)."""
+    import record_threshold as rt
+
+    assert rt.choose([0.2, 0.3, 0.4], [0.1, 0.3, 0.2]) == 0.3
+    assert rt.choose([0.2, 0.3, 0.4, 0.5], [0.0, 0.0, 0.0, 0.0]) == 0.4    # a tie: the released value
+    assert rt.choose([0.2, 0.35, 0.5], [0.1, 0.1, 0.0]) == 0.35
+    args = random_model_args(tmp_path, "tiny:output_threshold=0.0", tiny_world)
+    root = args[args.index("--dataroot") + 1]
+    assert rt.main(args + ["--tune-dataroot", root, "--thresholds", "0.0,0.4", "--out-dir", str(tmp_path)]) == 0
+    rows = json.loads((tmp_path / "record_threshold.json").read_text())["rows"]
+    chosen = json.loads((tmp_path / "record_threshold.json").read_text())["meta"]["chosen"]
+    assert [r["split"].split()[0] for r in rows[:2]] == ["tune", "tune"] and chosen in (0.0, 0.4)
+    assert {r["row"] for r in rows[2:]} == {f"record_threshold={chosen}", "record_threshold=0.4"}
+    assert rows[0]["num_boxes"] >= rows[1]["num_boxes"]     # a lower threshold births at least as many
