@@ -62,12 +62,16 @@ def checkpoint_steps(path) -> list[int]:
 
 
 def make_config(config=None, overrides=None, default=None):
-    """A Config from a Config, a name ("f3:max_age=3,extension=False") or None (= ``default``, a
-    Config or a name), with ``overrides`` (dict) on top."""
-    from pfjax.configs import Config, get_config, override
+    """A Config from a Config, a name ("f3:max_age=3,extension=False"), overrides of ``default``
+    (":record_threshold=0.3", as ``pfjax track --config``) or None (= ``default``, a Config or a
+    name), with ``overrides`` (dict) on top."""
+    from pfjax.configs import Config, apply_overrides, get_config, override
 
+    extra = ""
+    if isinstance(config, str) and config.startswith(":"):
+        config, extra = None, config[1:]
     config = config or default or "cpu_default"
-    cfg = config if isinstance(config, Config) else get_config(config)
+    cfg = apply_overrides(config if isinstance(config, Config) else get_config(config), extra)
     return override(cfg, **overrides) if overrides else cfg
 
 
@@ -265,7 +269,8 @@ def inference_parser(doc) -> argparse.ArgumentParser:
     p.add_argument("--checkpoint", default=None, help="training workdir / step dir (default: /work/runs/f3_q500 "
                    "when it has a checkpoint, else /work/runs/f1_q500)")
     p.add_argument("--config", default=None,
-                   help="config name + overrides (default: the run's recorded config)")
+                   help="config name + overrides, or \":field=value,...\" on the run's recorded config "
+                   "(default: the recorded config)")
     p.add_argument("--dataroot", default="/work/worlds/val_s2")
     p.add_argument("--version", default="v1.0-trainval")
     p.add_argument("--split", default="val")
@@ -298,7 +303,9 @@ def header(title, args, rows) -> str:
 
 # ------------------------------------------------------------------ trained variants
 def config_string(base, overrides: dict) -> str:
-    return base + (":" + ",".join(f"{k}={v}" for k, v in overrides.items()) if overrides else "")
+    """"f3" or "f3:a=1" plus {b: 2} -> "f3:b=2" / "f3:a=1,b=2"."""
+    sep = "," if ":" in base else ":"
+    return base + (sep + ",".join(f"{k}={v}" for k, v in overrides.items()) if overrides else "")
 
 
 def train_variant(name, overrides, *, base, steps, f1, runs_dir, dataroot, version) -> Path:

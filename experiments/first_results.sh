@@ -37,28 +37,33 @@ if has f1; then
   say "f1 leg 5 -> $RUNS/f1_ps2 (1000 steps)"
   pfjax train --config "f1:$PS,point_sampling_layers=True,total_steps=1000,warmup_steps=20" --dataroot "$TRAIN" --version $V --workdir "$RUNS/f1_ps2" --init "$RUNS/f1_ctl/checkpoints/300" --no-progress
 fi
+F3="multiview_pe=False,point_sampling=True,point_sampling_layers=True"   # f1_ps2's model, f3's targets
 if has f3; then
+  # f3 trains on the released code's targets (valid_flag=True: GT with >= 1 LiDAR/radar point), as the devkit scores.
   say "f3 -> $RUNS/f3_ps"
-  pfjax train --config "f3:multiview_pe=False,valid_flag=False,point_sampling=True,point_sampling_layers=True" --dataroot "$TRAIN" --version $V --workdir "$RUNS/f3_ps" --init "$RUNS/f1_ps2" --no-progress
+  pfjax train --config "f3:$F3" --dataroot "$TRAIN" --version $V --workdir "$RUNS/f3_ps" --init "$RUNS/f1_ps2" --no-progress
 fi
+# tracker.record_threshold tuned on the training world's 4 val scenes (experiments/record_threshold.py), used by every later row.
+tuned() { python -c "import json; print(json.load(open('experiments/results/record_threshold.json'))['meta']['chosen'])"; }
 if has eval; then
   say "eval on $VAL val"
   python experiments/detection_f1.py --checkpoint "$RUNS/f1_ps2" --dataroot "$VAL" --split val | tee "$OUT/detection_f1.txt"
   python experiments/image_dependence.py --checkpoint "$RUNS/f1_ps2" --dataroot "$VAL" | tee "$OUT/image_dependence_f1.txt"
-  pfjax track --checkpoint "$RUNS/f3_ps" --dataroot "$VAL" --version $V --split val --out "$OUT/f3_val_s2.json"
+  python experiments/record_threshold.py --checkpoint "$RUNS/f3_ps" --tune-dataroot "$TRAIN" --dataroot "$VAL"
+  pfjax track --checkpoint "$RUNS/f3_ps" --config ":record_threshold=$(tuned)" --dataroot "$VAL" --version $V --split val --out "$OUT/f3_val_s2.json"
   pfjax eval --dataroot "$VAL" --version $V --split val --results "$OUT/f3_val_s2.json" --out "$OUT/f3_val_s2_metrics" | tee "$OUT/f3_val_s2_eval.txt"
 fi
 if has tables; then
-  say "inference-only tables"
-  python experiments/forecasting.py --checkpoint "$RUNS/f3_ps" --dataroot "$VAL"
-  python experiments/extension_sweep.py --checkpoint "$RUNS/f3_ps" --dataroot "$VAL"
-  python experiments/output_policy.py --checkpoint "$RUNS/f3_ps" --dataroot "$VAL"
+  say "inference-only tables (record_threshold=$(tuned))"
+  for t in forecasting extension_sweep output_policy; do
+    python experiments/$t.py --checkpoint "$RUNS/f3_ps" --config ":record_threshold=$(tuned)" --dataroot "$VAL"
+  done
   python experiments/tbd_baselines.py --checkpoint "$RUNS/f1_ps2" --pftrack "$OUT/f3_val_s2.json"
 fi
 if has variants; then
   say "trained-variant tables"
   for t in ablation prediction_length attention; do
-    python experiments/$t.py --f1 "$RUNS/f1_ps2" --runs-dir "$RUNS/variants" --steps 150
+    python experiments/$t.py --f1 "$RUNS/f1_ps2" --base "f3:$F3" --runs-dir "$RUNS/variants" --steps 150 --eval-overrides "record_threshold=$(tuned)"
   done
 fi
 say "done"

@@ -79,6 +79,9 @@ def test_load_model_prunes_inference_time_switches(run_dir):
     assert all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(same), jax.tree.leaves(params)))
     velo, _ = common.load_model(run, common.make_config(CONFIG, dict(prediction=False)))
     assert "motion_head" in params and set(velo) == set(params) - {"motion_head"}
+    # ":field=value" overrides the recorded config, as `pfjax track --config ":..."` does.
+    cfg = common.make_config(":max_age=3", default=common.recorded_config(run))
+    assert (cfg.tracker.max_age, cfg.tracker.record_threshold, cfg.tracker.output_threshold) == (3, 0.0, 0.0)
 
 
 def test_attention_locality_runs_and_uniform_attention_scores_one(tiny_world, run_dir, capsys):
@@ -154,3 +157,10 @@ def test_record_threshold_tunes_on_one_split_and_reports_another(tiny_world, tmp
     assert [r["split"].split()[0] for r in rows[:2]] == ["tune", "tune"] and chosen in (0.0, 0.4)
     assert {r["row"] for r in rows[2:]} == {f"record_threshold={chosen}", "record_threshold=0.4"}
     assert rows[0]["num_boxes"] >= rows[1]["num_boxes"]     # a lower threshold births at least as many
+
+
+def test_config_string_adds_overrides_to_a_name_with_or_without_its_own():
+    assert common.config_string("f3", dict(max_age=3)) == "f3:max_age=3"
+    assert common.config_string("f3:prediction=False", dict(total_steps=5)) == "f3:prediction=False,total_steps=5"
+    assert common.config_string("f3", {}) == "f3"
+    assert common.make_config(common.config_string("tiny:max_age=2", dict(extension=False))).tracker.max_age == 2
