@@ -6,10 +6,15 @@ score distribution, on a split of a nuScenes-format world.
 Every frame is decoded from an empty tracker state (``pfjax.tracker.detect_sequence``), exported
 with ``pfjax.eval.export.detection_submission`` and scored by ``pfjax.eval.detection``.
 
-Result (2026-12-13, 2-vCPU Xeon CPU box, f1 checkpoint step 1389 of 1800, eval world val_s2 val,
-10 scenes x 40 keyframes): mAP 0.0047, NDS 0.032 (AP car 0.025, pedestrian 0.022, others 0.000;
-mATE 1.07 m, mASE 0.83, mAOE 0.99 rad); max score 0.36, ~85 of 150 queries per frame above 0.3,
-none above the 0.4 birth threshold.
+Result (2026-12-13, 2-vCPU Xeon CPU box, beside a training run, 1.7 min wall), the f1 detector as
+trained in experiments/first_results.sh (leg 5, f1_ps2 step 1000):
+
+    python experiments/detection_f1.py --checkpoint /work/runs/f1_ps2/checkpoints/1000 --dataroot /work/worlds/val_s2 --split val
+
+mAP 0.0537, NDS 0.0685 (AP car 0.053, pedestrian 0.034, traffic cone 0.271, barrier 0.179, others
+0.000; mATE 1.02 m, mASE 0.72, mAOE 0.98 rad); max score 0.607, 90.2 boxes per frame above 0.3,
+6.3 above 0.4 (traffic cones and barriers only). Car boxes above 0.3: 36.2 per frame, 12.2% within
+2 m of a car GT, 0 duplicates, median 5.5 m from the nearest; pedestrians 41.4, 10.7%, 8.9 m.
 """
 from __future__ import annotations
 
@@ -20,6 +25,54 @@ import warnings
 import numpy as np
 
 
+def candidate_precision(pred_xy, pred_score, pred_label, gt_xy, gt_label, label, threshold, radius=2.0):
+    """What the boxes of class ``label`` above ``threshold`` hit, in one frame: greedy by score,
+    a box is a hit when its nearest unclaimed same-class GT centre is within ``radius`` m, a
+    duplicate when only an already claimed one is. -> (boxes, hits, duplicates, [distance of each
+    box to its nearest same-class GT centre])."""
+    keep = (pred_score > threshold) & (pred_label == label)
+    order = np.argsort(-pred_score[keep], kind="stable")
+    p, g = pred_xy[keep][order], gt_xy[gt_label == label]
+    if len(p) == 0 or len(g) == 0:
+        return len(p), 0, 0, np.full(len(p), np.inf)
+    d = np.linalg.norm(p[:, None] - g[None], axis=-1)              # [boxes, GT]
+    claimed = np.zeros(len(g), bool)
+    hits = dups = 0
+    for row in d:
+        free = np.where(claimed, np.inf, row)
+        j = int(np.argmin(free))
+        if free[j] < radius:
+            claimed[j], hits = True, hits + 1
+        elif row.min() < radius:
+            dups += 1
+    return len(p), hits, dups, d.min(1)
+
+
+def candidate_report(scenes, outputs, threshold=0.3, classes=("car", "pedestrian")) -> str:
+    """Per class: boxes per frame above ``threshold``, the share within 2 m of a GT of that class
+    with >= 1 LiDAR/radar point (the devkit's GT), duplicates, and the median distance to the nearest."""
+    from pfjax.classes import DETECTION_CLASSES
+
+    lines = []
+    for name in classes:
+        k = DETECTION_CLASSES.index(name)
+        n = hits = dups = frames = 0
+        dist = []
+        for sc, o in zip(scenes, outputs):
+            for t in range(sc.num_frames):
+                gt = sc.gt_mask[t] & (sc.gt_num_lidar_pts[t] > 0)
+                c, h, du, d = candidate_precision(
+                    np.asarray(o["boxes"][t, :, :2]), np.where(np.asarray(o["valid"][t]), np.asarray(o["scores"][t]), -1.0),
+                    np.asarray(o["labels"][t]), sc.gt_boxes[t][gt][:, :2], sc.gt_labels[t][gt], k, threshold)
+                n, hits, dups, frames = n + c, hits + h, dups + du, frames + 1
+                dist.append(d)
+        dist = np.concatenate(dist) if dist else np.zeros(0)
+        med = f"{np.median(dist):.1f} m" if len(dist) and np.isfinite(np.median(dist)) else "-"
+        lines.append(f"{name} boxes above {threshold}: {n / max(frames, 1):.1f} per frame, within 2 m of a {name} GT "
+                     f"{hits / max(n, 1):.3f}, duplicates {dups / max(n, 1):.3f}, median distance to the nearest {med}")
+    return "\n".join(lines)
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--checkpoint", required=True, help="f1 training workdir, checkpoint or shipped-model folder")
@@ -27,6 +80,8 @@ def main(argv=None):
     p.add_argument("--dataroot", required=True)
     p.add_argument("--version", default="v1.0-trainval")
     p.add_argument("--split", default="val")
+    p.add_argument("--candidate-threshold", type=float, default=0.3,
+                   help="score above which car / pedestrian boxes are checked against the GT (default 0.3)")
     args = p.parse_args(argv)
 
     from pfjax import tracker
@@ -47,6 +102,7 @@ def main(argv=None):
     print(f"{model.source}: max score {scores.max():.3f}; per frame: "
           + ", ".join(f">{t}: {(scores > t).sum(1).mean():.1f}" for t in (0.2, 0.3, 0.4))
           + "; boxes above 0.4 by class: " + (", ".join(f"{k} {v}" for k, v in above.most_common()) or "none"))
+    print(candidate_report(scenes, outputs, args.candidate_threshold))
     r = evaluate_detection(args.dataroot, args.version, args.split, detection_submission(scenes, outputs))
     print(f"mAP {r['mean_ap']:.4f}  NDS {r['nd_score']:.4f}")
     print("AP: " + ", ".join(f"{k} {v:.3f}" for k, v in r["mean_dist_aps"].items()))

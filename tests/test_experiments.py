@@ -164,3 +164,23 @@ def test_config_string_adds_overrides_to_a_name_with_or_without_its_own():
     assert common.config_string("f3:prediction=False", dict(total_steps=5)) == "f3:prediction=False,total_steps=5"
     assert common.config_string("f3", {}) == "f3"
     assert common.make_config(common.config_string("tiny:max_age=2", dict(extension=False))).tracker.max_age == 2
+
+
+def test_detection_f1_candidate_precision_counts_hits_duplicates_and_misses(tiny_world, tmp_path, capsys):
+    """experiments/detection_f1.py: greedy by score, one GT per box within 2 m, same class only."""
+    import detection_f1
+
+    gt_xy, gt_label = np.array([[0.0, 0.0], [10.0, 0.0], [20.0, 0.0]]), np.array([0, 0, 1])
+    pred_xy = np.array([[0.5, 0.0], [0.0, 0.8], [10.0, 5.0], [20.0, 0.0], [9.0, 0.0], [0.0, 0.1]])
+    score = np.array([0.9, 0.8, 0.7, 0.6, 0.5, 0.1])
+    label = np.array([0, 0, 0, 0, 0, 0])
+    n, hits, dups, d = detection_f1.candidate_precision(pred_xy, score, label, gt_xy, gt_label, 0, 0.3)
+    # above 0.3: (0.5,0) hit GT0; (0,0.8) duplicate of GT0; (10,5) miss (5 m); (20,0) is class-0 but GT2 is
+    # class 1: miss (10 m from GT1); (9,0) hit GT1. The 0.1 box is below the threshold.
+    assert (n, hits, dups) == (5, 2, 1)
+    assert np.allclose(d, [0.5, 0.8, 5.0, 10.0, 1.0])
+    assert detection_f1.candidate_precision(pred_xy, score, label, gt_xy[:0], gt_label[:0], 0, 0.3)[:3] == (5, 0, 0)
+    args = random_model_args(tmp_path, "tiny", tiny_world)
+    assert detection_f1.main(args + ["--candidate-threshold", "0.0"]) == 0
+    out = capsys.readouterr().out
+    assert "car boxes above 0.0:" in out and "pedestrian boxes above 0.0:" in out and "mAP" in out
