@@ -48,9 +48,10 @@ def candidate_precision(pred_xy, pred_score, pred_label, gt_xy, gt_label, label,
     return len(p), hits, dups, d.min(1)
 
 
-def candidate_report(scenes, outputs, threshold=0.3, classes=("car", "pedestrian")) -> str:
+def candidate_report(scenes, outputs, threshold=0.3, classes=("car", "pedestrian"), all_gt=False) -> str:
     """Per class: boxes per frame above ``threshold``, the share within 2 m of a GT of that class
-    with >= 1 LiDAR/radar point (the devkit's GT), duplicates, and the median distance to the nearest."""
+    with >= 1 LiDAR/radar point (the devkit's GT; ``all_gt``: every annotation), duplicates, and
+    the median distance to the nearest."""
     from pfjax.classes import DETECTION_CLASSES
 
     lines = []
@@ -60,7 +61,7 @@ def candidate_report(scenes, outputs, threshold=0.3, classes=("car", "pedestrian
         dist = []
         for sc, o in zip(scenes, outputs):
             for t in range(sc.num_frames):
-                gt = sc.gt_mask[t] & (sc.gt_num_lidar_pts[t] > 0)
+                gt = sc.gt_mask[t] & ((sc.gt_num_lidar_pts[t] > 0) | all_gt)
                 c, h, du, d = candidate_precision(
                     np.asarray(o["boxes"][t, :, :2]), np.where(np.asarray(o["valid"][t]), np.asarray(o["scores"][t]), -1.0),
                     np.asarray(o["labels"][t]), sc.gt_boxes[t][gt][:, :2], sc.gt_labels[t][gt], k, threshold)
@@ -82,6 +83,8 @@ def main(argv=None):
     p.add_argument("--split", default="val")
     p.add_argument("--candidate-threshold", type=float, default=0.3,
                    help="score above which car / pedestrian boxes are checked against the GT (default 0.3)")
+    p.add_argument("--candidates-vs-all-gt", action="store_true",
+                   help="check them against every annotation too, GT without LiDAR/radar points included")
     args = p.parse_args(argv)
 
     from pfjax import tracker
@@ -103,6 +106,9 @@ def main(argv=None):
           + ", ".join(f">{t}: {(scores > t).sum(1).mean():.1f}" for t in (0.2, 0.3, 0.4))
           + "; boxes above 0.4 by class: " + (", ".join(f"{k} {v}" for k, v in above.most_common()) or "none"))
     print(candidate_report(scenes, outputs, args.candidate_threshold))
+    if args.candidates_vs_all_gt:
+        print("against every annotation (GT without points too):")
+        print(candidate_report(scenes, outputs, args.candidate_threshold, all_gt=True))
     r = evaluate_detection(args.dataroot, args.version, args.split, detection_submission(scenes, outputs))
     print(f"mAP {r['mean_ap']:.4f}  NDS {r['nd_score']:.4f}")
     print("AP: " + ", ".join(f"{k} {v:.3f}" for k, v in r["mean_dist_aps"].items()))

@@ -181,6 +181,6 @@ def test_detection_f1_candidate_precision_counts_hits_duplicates_and_misses(tiny
     assert np.allclose(d, [0.5, 0.8, 5.0, 10.0, 1.0])
     assert detection_f1.candidate_precision(pred_xy, score, label, gt_xy[:0], gt_label[:0], 0, 0.3)[:3] == (5, 0, 0)
     args = random_model_args(tmp_path, "tiny", tiny_world)
-    assert detection_f1.main(args + ["--candidate-threshold", "0.0"]) == 0
+    assert detection_f1.main(args + ["--candidate-threshold", "0.0", "--candidates-vs-all-gt"]) == 0
     out = capsys.readouterr().out
-    assert "car boxes above 0.0:" in out and "pedestrian boxes above 0.0:" in out and "mAP" in out
+    assert out.count("car boxes above 0.0:") == 2 and "pedestrian boxes above 0.0:" in out and "mAP" in out
