@@ -1,7 +1,7 @@
 """Detection quality of the stage-f1 detector alone (mAP, NDS, per-class AP, TP errors) and its
 score distribution, on a split of a nuScenes-format world.
 
-    python experiments/detection_f1.py --checkpoint /work/runs/f1_q150 --config "f1:aux_2d=False,num_queries=150,multiview_pe=False" --dataroot /work/worlds/val_s2 --split val
+    python experiments/detection_f1.py --checkpoint CKPT [--config C] --dataroot /work/worlds/val_s2 --split val [--candidates-vs-all-gt]
 
 Every frame is decoded from an empty tracker state (``pfjax.tracker.detect_sequence``), exported
 with ``pfjax.eval.export.detection_submission`` and scored by ``pfjax.eval.detection``.

@@ -36,12 +36,16 @@ if has f1; then
   pfjax train --config "f1:$PS,point_sampling_layers=True,total_steps=300,warmup_steps=20" --dataroot "$TRAIN" --version $V --workdir "$RUNS/f1_ctl" --init "$RUNS/f1_psl/checkpoints/400" --no-progress
   say "f1 leg 5 -> $RUNS/f1_ps2 (1000 steps)"
   pfjax train --config "f1:$PS,point_sampling_layers=True,total_steps=1000,warmup_steps=20" --dataroot "$TRAIN" --version $V --workdir "$RUNS/f1_ps2" --init "$RUNS/f1_ctl/checkpoints/300" --no-progress
+  # Leg 6 (session 7, training across sessions): the released targets (valid_flag=True), 3000 steps.
+  # f3_ps below still starts from leg 5 (f1_ps2 step 1000), as shipped; move it to f1_ps3 once leg 6 beats it.
+  say "f1 leg 6 -> $RUNS/f1_ps3 (valid_flag=True, 3000 steps)"
+  pfjax train --config "f1:multiview_pe=False,point_sampling=True,point_sampling_layers=True,total_steps=3000,warmup_steps=20" --dataroot "$TRAIN" --version $V --workdir "$RUNS/f1_ps3" --init "$RUNS/f1_ps2/checkpoints/1000" --no-progress
 fi
 F3="multiview_pe=False,point_sampling=True,point_sampling_layers=True"   # f1_ps2's model, f3's targets
 if has f3; then
   # f3 trains on the released code's targets (valid_flag=True: GT with >= 1 LiDAR/radar point), as the devkit scores.
   say "f3 -> $RUNS/f3_ps"
-  pfjax train --config "f3:$F3" --dataroot "$TRAIN" --version $V --workdir "$RUNS/f3_ps" --init "$RUNS/f1_ps2" --no-progress
+  pfjax train --config "f3:$F3" --dataroot "$TRAIN" --version $V --workdir "$RUNS/f3_ps" --init "$RUNS/f1_ps2/checkpoints/1000" --no-progress
 fi
 # tracker.record_threshold tuned on the training world's 4 val scenes (experiments/record_threshold.py), used by every later row.
 tuned() { python -c "import json; print(json.load(open('experiments/results/record_threshold.json'))['meta']['chosen'])"; }
