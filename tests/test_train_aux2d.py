@@ -69,3 +69,46 @@ def test_loss_is_small_for_the_right_answer_and_large_for_a_wrong_one():
     assert float(aux_2d_loss(wrong, labels, depth)) > 1.0
     far = right.at[0, 1, 0, 10].add(1.0)                                      # depth off by e on one token
     np.testing.assert_allclose(float(aux_2d_loss(far, labels, depth)), 0.5, atol=1e-3)
+
+
+def test_image_forward_is_the_full_models_2d_head():
+    """models.image_forward (stage f0's forward) == the image_logits of the whole model's frame."""
+    import jax
+
+    from pfjax import models, tracker
+    from pfjax.configs import get_config
+
+    cfg = get_config("tiny_f0")
+    params = models.init(jax.random.PRNGKey(1), cfg)
+    frame = models.dummy_frame(cfg)
+    frame["images"] = np.random.default_rng(0).integers(0, 255, frame["images"].shape, np.uint8)
+    full, _ = models.frame_forward(params, cfg, tracker.init_state(cfg), frame, train=False)
+    np.testing.assert_allclose(np.asarray(models.image_forward(params, cfg, frame["images"])),
+                               np.asarray(full.image_logits), rtol=1e-5, atol=1e-5)
+
+
+def test_stage_f0_trains_the_image_branch_only_and_learns():
+    """Stage f0: the aux 2-D loss falls on two repeated batches; only backbone, neck and 2-D head move
+    (the optimiser's 'frozen' label: no update, no weight decay, for every other module)."""
+    import jax
+
+    from pfjax.configs import get_config
+    from pfjax.train import optim, step as S
+    from pfjax.train.loop import make_sampler
+
+    cfg = get_config("tiny_f0")
+    sampler = make_sampler(cfg, [syn.scene(0)])
+    tx = optim.make_optimizer(cfg.train, cfg.train.total_steps)
+    state0 = S.init_train_state(cfg, jax.random.key(0), tx)
+    step_fn = S.make_train_step(cfg, tx, donate=False)
+    state, losses = state0, []
+    for i in range(40):
+        state, m = step_fn(state, sampler.batch(i % 2, batch_size=cfg.train.batch_size, seed=0))
+        losses.append(float(m["aux_2d"]))
+        assert float(m["refined_cls"]) == 0.0 and float(m["loss"]) == losses[-1]
+    assert np.mean(losses[-5:]) < 0.5 * np.mean(losses[:2]), losses
+    moved = {k: any(not np.array_equal(a, b) for a, b in zip(jax.tree.leaves(state0.params[k]),
+                                                               jax.tree.leaves(state.params[k])))
+             for k in state0.params}
+    assert moved == {k: k in optim.IMAGE_MODULES for k in state0.params}, moved
+    assert "frozen" not in jax.tree.leaves(optim.param_labels(state0.params))    # f1 / f3 freeze nothing

@@ -108,7 +108,7 @@ CONFIGS = {"tiny": tiny, "cpu_default": cpu_default, "paper_s": paper_s, "paper_
 # ---------------------------------------------------------------------------------------
 def _stage(base, stage: str, **train) -> Config:
     cfg = base()
-    clip_len = 1 if stage == "f1" else 3
+    clip_len = 1 if stage in ("f0", "f1") else 3
     return cfg.replace(name=f"{cfg.name}_{stage}" if cfg.name != "cpu_default" else stage,
                        train=cfg.train.replace(stage=stage, clip_len=clip_len, **train))
 
@@ -120,6 +120,15 @@ def f1() -> Config:
     trained across sessions (rerunning ``pfjax train`` resumes; f3 can start from any checkpoint)."""
     return _stage(cpu_default, "f1", batch_size=2, total_steps=4000, lr=4e-4, warmup_steps=200, backbone_lr_mult=1.0,
                   resize_range=(1.0, 1.1), gt_capacity=128, checkpoint_every=100)
+
+
+def f0() -> Config:
+    """pfjax's monocular pretraining of the image branch (backbone + neck + aux 2-D head on the
+    aux 2-D loss alone; the released code starts from an FCOS3D-pretrained backbone, none exists
+    here): the cpu_default model, 1-frame clips, B=8, lr 4e-4 (warmup 100), 20000 steps; the
+    transformer is not run, so a step costs a few % of an f1 step. f1 then starts --init from it."""
+    return _stage(cpu_default, "f0", batch_size=8, total_steps=20000, lr=4e-4, warmup_steps=100, backbone_lr_mult=1.0,
+                  resize_range=(1.0, 1.1), gt_capacity=128, checkpoint_every=500, log_every=10)
 
 
 def f3() -> Config:
@@ -134,6 +143,12 @@ def _tiny_train(stage: str) -> Config:
                  checkpoint_every=10)
     # No dropout: the training tests overfit a few clips (and compare runs to float tolerance).
     return cfg.replace(model=cfg.model.replace(dropout=0.0))
+
+
+def tiny_f0() -> Config:
+    """Test stage: the tiny model's image branch (+ its aux 2-D head), B=4, lr 2e-3 no warmup."""
+    cfg = _tiny_train("f0")
+    return cfg.replace(model=cfg.model.replace(aux_2d=True))
 
 
 def tiny_f1() -> Config:
@@ -159,7 +174,7 @@ def paper_s_f3() -> Config:
                   gridmask_prob=0.7, gt_capacity=128, checkpoint_every=1000)
 
 
-CONFIGS.update(f1=f1, f3=f3, tiny_f1=tiny_f1, tiny_f3=tiny_f3, paper_s_f1=paper_s_f1, paper_s_f3=paper_s_f3)
+CONFIGS.update(f0=f0, f1=f1, f3=f3, tiny_f0=tiny_f0, tiny_f1=tiny_f1, tiny_f3=tiny_f3, paper_s_f1=paper_s_f1, paper_s_f3=paper_s_f3)
 
 def override(cfg: Config, **kw) -> Config:
     """Set fields by name in whichever section (tracker, model, backbone, train, top) has them."""

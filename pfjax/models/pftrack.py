@@ -226,6 +226,18 @@ def apply_model(params, cfg, frame, track_feat, track_ref, track_queue, track_qu
     return outputs, aux
 
 
+def image_forward(params, cfg, images):
+    """The image branch alone: backbone + neck + auxiliary 2-D head (``model.aux_2d``), as stage
+    f0 trains it. images uint8 [N, H, W, 3] -> image_logits [N, h, w, 10 + 1] (class logits, log depth)."""
+    c = cfg.model
+    if not c.aux_2d or c.aux_2d_pe:
+        raise ValueError(f"image_forward needs model.aux_2d=True and aux_2d_pe=False (got {c.aux_2d}, {c.aux_2d_pe})")
+
+    def body(m, images):
+        return m.aux_2d_head(m.input_proj(m.backbone(normalize_images(images))))
+    return PFTrack(c).apply({"params": params}, images, method=body)
+
+
 def frame_forward(params, cfg, state, frame, *, train, rng=None):
     """One frame of PF-Track on [M fresh ; K track slots of ``state``] -> (FrameOutputs, aux).
 

@@ -1,5 +1,6 @@
 """Optimiser of PFTRACK.md §6: AdamW (lr 2e-4, wd 0.01), 500-step linear warmup + cosine,
-global-norm clip 35, backbone lr x0.1 — all optax.
+global-norm clip 35, backbone lr x0.1 — all optax. Stage f0 (pfjax's monocular pretraining)
+updates only the image branch (``IMAGE_MODULES``).
 
 ``make_optimizer(tcfg, total_steps)`` -> ``optax.GradientTransformation``. Parameters whose
 path contains ``backbone`` (the image backbone + neck) get ``backbone_lr_mult`` of the
@@ -18,21 +19,30 @@ def schedule(*, lr: float, warmup_steps: int, total_steps: int, final_ratio: flo
         decay_steps=max(total_steps, warmup_steps + 1), end_value=lr * final_ratio)
 
 
-def param_labels(params, backbone_key: str = "backbone"):
-    """Pytree of 'backbone' | 'rest' labels, by whether a path names the backbone."""
+IMAGE_MODULES = ("backbone", "input_proj", "aux_2d_head")   # what stage f0 trains; the rest stays as it is
+
+
+def param_labels(params, backbone_key: str = "backbone", only=None):
+    """Pytree of 'backbone' | 'rest' labels, by whether a path names the backbone; with ``only``
+    (top-level module names) every other parameter is 'frozen'."""
     def label(path, _):
         names = [str(getattr(k, "key", getattr(k, "name", getattr(k, "idx", k)))) for k in path]
+        if only is not None and names[0] not in only:
+            return "frozen"
         return "backbone" if any(backbone_key in n for n in names) else "rest"
     return jax.tree_util.tree_map_with_path(label, params)
 
 
 def make_optimizer(tcfg, total_steps: int):
-    """tcfg: the config's ``train`` section (lr, weight_decay, backbone_lr_mult, warmup_steps, grad_clip)."""
+    """tcfg: the config's ``train`` section (lr, weight_decay, backbone_lr_mult, warmup_steps, grad_clip,
+    stage: f0 updates only IMAGE_MODULES, no weight decay reaches the others)."""
     def adamw(mult):
         return optax.adamw(schedule(lr=tcfg.lr * mult, warmup_steps=tcfg.warmup_steps,
                                     total_steps=total_steps), weight_decay=tcfg.weight_decay)
+    only = IMAGE_MODULES if tcfg.stage == "f0" else None
     return optax.chain(
         optax.clip_by_global_norm(tcfg.grad_clip),
-        optax.multi_transform({"backbone": adamw(tcfg.backbone_lr_mult), "rest": adamw(1.0)},
-                              param_labels),
+        optax.multi_transform({"backbone": adamw(tcfg.backbone_lr_mult), "rest": adamw(1.0),
+                               "frozen": optax.set_to_zero()},
+                              lambda params: param_labels(params, only=only)),
     )

@@ -136,12 +136,42 @@ def batch_loss(params, cfg, batch, rng, *, model=None):
     return loss.mean(), out
 
 
+def image_batch_loss(params, cfg, batch, rng, *, model=None):
+    """Stage f0, monocular pretraining of the image branch (the released code starts from a
+    backbone pretrained for monocular 3-D detection, FCOS3D; none exists here): the auxiliary 2-D
+    loss of pfjax.train.aux2d on the first frame of each clip, nothing else. Mean over the B clips;
+    the other loss terms are reported as 0."""
+    from pfjax.train.aux2d import aux_2d_loss, aux_2d_targets
+
+    model = model or _model()
+    t = cfg.train
+    frames = jax.tree.map(lambda x: x[:, 0], batch["frames"])       # [B, N, ...]
+    targets = jax.tree.map(lambda x: x[:, 0], batch["targets"])
+    b, n = frames["images"].shape[:2]
+    logits = model.image_forward(params, cfg, frames["images"].reshape((b * n,) + frames["images"].shape[2:]))
+    logits = logits.reshape((b, n) + logits.shape[1:])              # [B, N, h, w, 10 + 1]
+    h, w = logits.shape[2:4]
+
+    def one(lg, l2i, tg):
+        labels, depth = aux_2d_targets(gt_boxes=tg["gt_boxes"], gt_labels=tg["gt_labels"],
+                                       gt_mask=tg["gt_mask"] & (tg["gt_num_lidar_pts"] > 0),
+                                       lidar2img=l2i, h=h, w=w, stride=cfg.model.stride)
+        return aux_2d_loss(lg, labels, depth, alpha=t.focal_alpha, gamma=t.focal_gamma)
+
+    loss = t.aux_2d_weight * jax.vmap(one)(logits, frames["lidar2img"], targets).mean()
+    zero = jnp.zeros((), jnp.float32)
+    out = {k: zero for k in LOSS_TERMS}
+    out.update(aux_2d=loss, num_pos=jnp.zeros((), jnp.int32), num_tracks=jnp.zeros((), jnp.int32),
+               centre_err=zero, centre_err_max=zero, overflow=jnp.zeros((), bool))
+    return loss, out
+
+
 def train_step(state: TrainState, batch, *, cfg, tx, model=None):
     import optax
 
     rng = jax.random.fold_in(jax.random.wrap_key_data(state.rng), state.step)
-    (loss, aux), grads = jax.value_and_grad(batch_loss, has_aux=True)(state.params, cfg, batch, rng,
-                                                                      model=model)
+    loss_fn = image_batch_loss if cfg.train.stage == "f0" else batch_loss
+    (loss, aux), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params, cfg, batch, rng, model=model)
     updates, opt_state = tx.update(grads, state.opt_state, state.params)
     params = optax.apply_updates(state.params, updates)
     metrics = dict(aux, loss=loss, grad_norm=optax.global_norm(grads))
