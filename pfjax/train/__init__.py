@@ -1,4 +1,5 @@
-"""Training (PFTRACK.md §6): stage f1 (single-frame detector) and f3 (3-frame tracker).
+"""Training (PFTRACK.md §6): stage f1 (single-frame detector) and f3 (3-frame tracker); pfjax's
+optional stage f0 (the image branch alone on the auxiliary 2-D loss, ``step.image_batch_loss``).
 
 Modules, each a plain-JAX piece (Flax stays in pfjax.models):
 
@@ -13,7 +14,8 @@ Modules, each a plain-JAX piece (Flax stays in pfjax.models):
 * ``step``       -- ``TrainState``, ``init_train_state``, ``clip_loss`` (lax.scan over
   frames), ``batch_loss`` (vmap over clips), ``make_train_step`` (jit, donated state, data
   parallel over a ``Mesh``), ``make_mesh``, ``put_batch``, ``put_replicated``.
-* ``optim``      -- ``make_optimizer`` (AdamW, warmup + cosine, clip, backbone lr x0.1).
+* ``optim``      -- ``make_optimizer`` (AdamW, warmup + cosine, clip, backbone lr x0.1; f0 freezes
+  all but ``IMAGE_MODULES``).
 * ``checkpoint`` -- ``Checkpoints`` (orbax, atomic, keep last k), ``load_params`` (--init).
 * ``loop``       -- ``train(cfg, workdir=..., ...)``, the loop behind ``pfjax train``.
 * ``cli``        -- ``pfjax train`` (its docstring: the command, the workdir layout, the
