@@ -112,3 +112,6 @@ def test_stage_f0_trains_the_image_branch_only_and_learns():
              for k in state0.params}
     assert moved == {k: k in optim.IMAGE_MODULES for k in state0.params}, moved
     assert "frozen" not in jax.tree.leaves(optim.param_labels(state0.params))    # f1 / f3 freeze nothing
+    # ... and keep the optimiser-state layout their existing checkpoints were saved with (resume).
+    f1_state = optim.make_optimizer(get_config("tiny_f1").train, 10).init(state0.params)
+    assert set(f1_state[1].inner_states) == {"backbone", "rest"}

@@ -39,10 +39,11 @@ def make_optimizer(tcfg, total_steps: int):
     def adamw(mult):
         return optax.adamw(schedule(lr=tcfg.lr * mult, warmup_steps=tcfg.warmup_steps,
                                     total_steps=total_steps), weight_decay=tcfg.weight_decay)
-    only = IMAGE_MODULES if tcfg.stage == "f0" else None
+    transforms = {"backbone": adamw(tcfg.backbone_lr_mult), "rest": adamw(1.0)}
+    only = None
+    if tcfg.stage == "f0":   # (f1 / f3 keep the optimiser-state layout of their older checkpoints)
+        transforms, only = dict(transforms, frozen=optax.set_to_zero()), IMAGE_MODULES
     return optax.chain(
         optax.clip_by_global_norm(tcfg.grad_clip),
-        optax.multi_transform({"backbone": adamw(tcfg.backbone_lr_mult), "rest": adamw(1.0),
-                               "frozen": optax.set_to_zero()},
-                              lambda params: param_labels(params, only=only)),
+        optax.multi_transform(transforms, lambda params: param_labels(params, only=only)),
     )
