@@ -105,6 +105,7 @@ CONFIGS = {"tiny": tiny, "cpu_default": cpu_default, "paper_s": paper_s, "paper_
 # queries fresh; f3: 3-frame clips (the tracker), initialised from an f1 checkpoint:
 #   pfjax train --config f1 --dataroot D --workdir runs/f1
 #   pfjax train --config f3 --dataroot D --workdir runs/f3 --init runs/f1
+# (pfjax's optional f0 before f1: the image branch alone, on the auxiliary 2-D loss.)
 # ---------------------------------------------------------------------------------------
 def _stage(base, stage: str, **train) -> Config:
     cfg = base()
