@@ -115,3 +115,24 @@ def test_stage_f0_trains_the_image_branch_only_and_learns():
     # ... and keep the optimiser-state layout their existing checkpoints were saved with (resume).
     f1_state = optim.make_optimizer(get_config("tiny_f1").train, 10).init(state0.params)
     assert set(f1_state[1].inner_states) == {"backbone", "rest"}
+
+
+def test_f0_loss_is_the_f1_losss_aux_2d_term():
+    """On the same batch and parameters, stage f0's loss equals the aux 2-D term of the f1 loss."""
+    import jax
+
+    from pfjax import models
+    from pfjax.configs import get_config
+    from pfjax.train import step as S
+    from pfjax.train.loop import make_sampler
+
+    f0 = get_config("tiny_f0")
+    f1 = f0.replace(train=f0.train.replace(stage="f1"))
+    params = models.init(jax.random.PRNGKey(2), f0)
+    batch = make_sampler(f0, [syn.scene(1)]).batch(0, batch_size=2, seed=0)
+    rng = jax.random.key(0)
+    loss0, aux0 = S.image_batch_loss(params, f0, batch, rng)
+    _, aux1 = S.batch_loss(params, f1, batch, rng)
+    assert float(aux1["aux_2d"]) > 0 and float(aux1["refined_cls"]) > 0
+    np.testing.assert_allclose(float(loss0), float(aux1["aux_2d"]), rtol=1e-5)
+    assert float(aux0["aux_2d"]) == float(loss0)

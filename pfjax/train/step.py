@@ -48,6 +48,19 @@ def init_train_state(cfg, rng, tx, *, params=None, model=None) -> TrainState:
                       rng=jax.random.key_data(base))
 
 
+def aux_2d_term(image_logits, targets, lidar2img, cfg):
+    """The weighted auxiliary 2-D loss of one frame (pfjax.train.aux2d; GT seen by a sensor only).
+    image_logits [N, h, w, 10 + 1], lidar2img [N, 4, 4]."""
+    from pfjax.train.aux2d import aux_2d_loss, aux_2d_targets
+
+    t = cfg.train
+    _, h, w, _ = image_logits.shape
+    labels, depth = aux_2d_targets(gt_boxes=targets["gt_boxes"], gt_labels=targets["gt_labels"],
+                                   gt_mask=targets["gt_mask"] & (targets["gt_num_lidar_pts"] > 0),
+                                   lidar2img=lidar2img, h=h, w=w, stride=cfg.model.stride)
+    return t.aux_2d_weight * aux_2d_loss(image_logits, labels, depth, alpha=t.focal_alpha, gamma=t.focal_gamma)
+
+
 def frame_loss(outputs, live, slot_gt, targets, cfg, lidar2img=None):
     """One frame -> (dict of loss terms, refined_index [Q], num_pos). ``lidar2img`` [N, 4, 4] is
     needed only for the auxiliary 2-D term (``model.aux_2d``)."""
@@ -68,13 +81,7 @@ def frame_loss(outputs, live, slot_gt, targets, cfg, lidar2img=None):
                                 query_mask=outputs.valid, weight=t.motion_weight)
     aux = jnp.zeros((), jnp.float32)
     if cfg.model.aux_2d and t.aux_2d_weight > 0:
-        from pfjax.train.aux2d import aux_2d_loss, aux_2d_targets
-        _, h, w, _ = outputs.image_logits.shape
-        labels, depth = aux_2d_targets(gt_boxes=targets["gt_boxes"], gt_labels=targets["gt_labels"],
-                                       gt_mask=targets["gt_mask"] & (targets["gt_num_lidar_pts"] > 0),
-                                       lidar2img=lidar2img, h=h, w=w, stride=cfg.model.stride)
-        aux = t.aux_2d_weight * aux_2d_loss(outputs.image_logits, labels, depth,
-                                            alpha=t.focal_alpha, gamma=t.focal_gamma)
+        aux = aux_2d_term(outputs.image_logits, targets, lidar2img, cfg)
     terms = dict(layers_cls=per_layer["cls"].sum(), layers_l1=per_layer["l1"].sum(),
                  refined_cls=refined["cls"], refined_l1=refined["l1"], motion=motion, aux_2d=aux)
     return terms, refined_index, refined["num_pos"]
@@ -141,24 +148,13 @@ def image_batch_loss(params, cfg, batch, rng, *, model=None):
     backbone pretrained for monocular 3-D detection, FCOS3D; none exists here): the auxiliary 2-D
     loss of pfjax.train.aux2d on the first frame of each clip, nothing else. Mean over the B clips;
     the other loss terms are reported as 0."""
-    from pfjax.train.aux2d import aux_2d_loss, aux_2d_targets
-
     model = model or _model()
-    t = cfg.train
     frames = jax.tree.map(lambda x: x[:, 0], batch["frames"])       # [B, N, ...]
     targets = jax.tree.map(lambda x: x[:, 0], batch["targets"])
     b, n = frames["images"].shape[:2]
     logits = model.image_forward(params, cfg, frames["images"].reshape((b * n,) + frames["images"].shape[2:]))
     logits = logits.reshape((b, n) + logits.shape[1:])              # [B, N, h, w, 10 + 1]
-    h, w = logits.shape[2:4]
-
-    def one(lg, l2i, tg):
-        labels, depth = aux_2d_targets(gt_boxes=tg["gt_boxes"], gt_labels=tg["gt_labels"],
-                                       gt_mask=tg["gt_mask"] & (tg["gt_num_lidar_pts"] > 0),
-                                       lidar2img=l2i, h=h, w=w, stride=cfg.model.stride)
-        return aux_2d_loss(lg, labels, depth, alpha=t.focal_alpha, gamma=t.focal_gamma)
-
-    loss = t.aux_2d_weight * jax.vmap(one)(logits, frames["lidar2img"], targets).mean()
+    loss = jax.vmap(lambda lg, l2i, tg: aux_2d_term(lg, tg, l2i, cfg))(logits, frames["lidar2img"], targets).mean()
     zero = jnp.zeros((), jnp.float32)
     out = {k: zero for k in LOSS_TERMS}
     out.update(aux_2d=loss, num_pos=jnp.zeros((), jnp.int32), num_tracks=jnp.zeros((), jnp.int32),
