@@ -23,6 +23,8 @@ mkdir -p "$OUT"
 has() { [[ " $STAGES " == *" $1 "* ]]; }
 say() { echo "[first_results $(date +%H:%M:%S)] $*"; }
 
+# f1_ps2's model options; f1 leg 6 and f3 train them on the released targets (valid_flag=True).
+F3="multiview_pe=False,point_sampling=True,point_sampling_layers=True"
 if has f1; then
   # The detector as it was trained (BENCHMARKS.md "First results", "Session 6"): five legs, each --init from the last.
   say "f1 leg 1 -> $RUNS/f1_q500 (sessions 2-4 recipe, to step $F1_STEPS of a 4000-step schedule)"
@@ -39,9 +41,8 @@ if has f1; then
   # Leg 6 (session 7, training across sessions): the released targets (valid_flag=True), 3000 steps.
   # f3_ps below still starts from leg 5 (f1_ps2 step 1000), as shipped; move it to f1_ps3 once leg 6 beats it.
   say "f1 leg 6 -> $RUNS/f1_ps3 (valid_flag=True, 3000 steps)"
-  pfjax train --config "f1:multiview_pe=False,point_sampling=True,point_sampling_layers=True,total_steps=3000,warmup_steps=20" --dataroot "$TRAIN" --version $V --workdir "$RUNS/f1_ps3" --init "$RUNS/f1_ps2/checkpoints/1000" --no-progress
+  pfjax train --config "f1:$F3,total_steps=3000,warmup_steps=20" --dataroot "$TRAIN" --version $V --workdir "$RUNS/f1_ps3" --init "$RUNS/f1_ps2/checkpoints/1000" --no-progress
 fi
-F3="multiview_pe=False,point_sampling=True,point_sampling_layers=True"   # f1_ps2's model, f3's targets
 if has f3; then
   # f3 trains on the released code's targets (valid_flag=True: GT with >= 1 LiDAR/radar point), as the devkit scores.
   say "f3 -> $RUNS/f3_ps"

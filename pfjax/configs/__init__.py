@@ -127,7 +127,8 @@ def f0() -> Config:
     """pfjax's monocular pretraining of the image branch (backbone + neck + aux 2-D head on the
     aux 2-D loss alone; the released code starts from an FCOS3D-pretrained backbone, none exists
     here): the cpu_default model, 1-frame clips, B=8, lr 4e-4 (warmup 100), 20000 steps; the
-    transformer is not run, so a step costs a few % of an f1 step. f1 then starts --init from it."""
+    transformer is not run, so a clip costs ~3% of an f1 clip (BENCHMARKS.md "Session 7"). f1 then
+    starts --init from it."""
     return _stage(cpu_default, "f0", batch_size=8, total_steps=20000, lr=4e-4, warmup_steps=100, backbone_lr_mult=1.0,
                   resize_range=(1.0, 1.1), gt_capacity=128, checkpoint_every=500, log_every=10)
 
