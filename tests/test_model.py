@@ -92,6 +92,25 @@ def test_backbones_are_stride_16():
         assert y.shape == (1, 8, 22, 256), (name, y.shape)
 
 
+def test_conv3x3_matches_flax_conv_and_its_gradients():
+    """The im2col Conv3x3 of SmallCNN is nn.Conv(3x3, padding 1): same parameters, output, gradients."""
+    import flax.linen as nn
+    import jax.numpy as jnp
+    from pfjax.models.backbone import Conv3x3
+
+    x = jax.random.normal(RNG, (2, 5, 7, 6))
+    ref = nn.Conv(4, (3, 3), padding=1)
+    params = ref.init(RNG, x)
+    params = jax.tree.map(lambda p: p + 0.1 * jax.random.normal(jax.random.key(3), p.shape), params)  # bias != 0
+    ours = Conv3x3(4)
+    assert jax.tree.map(jnp.shape, ours.init(RNG, x)) == jax.tree.map(jnp.shape, params)
+    np.testing.assert_allclose(ours.apply(params, x), ref.apply(params, x), atol=1e-5)
+    loss = lambda m: lambda p, x: (jnp.sin(m.apply(p, x)) ** 2).sum()   # noqa: E731
+    g_ours, g_ref = jax.grad(loss(ours), (0, 1))(params, x), jax.grad(loss(ref), (0, 1))(params, x)
+    for a, b in zip(jax.tree.leaves(g_ours), jax.tree.leaves(g_ref)):
+        np.testing.assert_allclose(a, b, atol=1e-4)
+
+
 def test_configs_registry_and_overrides():
     for name in CONFIGS:
         cfg = get_config(name)

@@ -146,25 +146,30 @@ from pfjax.configs import get_config
 from pfjax.train import loop, step as S
 assert jax.device_count() == 4, jax.devices()
 S._model()
-cfg = get_config("tiny_f3")
-sampler = loop.make_sampler(cfg, [syn.scene(0), syn.scene(1)])
-batch = sampler.batch(0, batch_size=4, seed=0)
-tx = optax.sgd(1.0)                      # params_after - params_before = -gradient
-state0 = jax.device_get(jax.jit(lambda r: S.init_train_state(cfg, r, tx))(jax.random.key(0)))
-out = {}
-for n in (1, 4):
-    mesh = S.make_mesh(jax.devices()[:n])
-    fn = S.make_train_step(cfg, tx, mesh=mesh)
-    state, m = fn(S.put_replicated(state0, mesh), S.put_batch(batch, mesh))
-    if n == 4:
-        assert len(state.params["det_ref"].sharding.device_set) == 4
-    out[n] = (jax.device_get(state.params), jax.device_get(m))
-(p1, m1), (p4, m4) = out[1], out[4]
-np.testing.assert_allclose(m4["loss"], m1["loss"], rtol=1e-5)
-np.testing.assert_allclose(m4["grad_norm"], m1["grad_norm"], rtol=1e-4)
-for a, b in zip(jax.tree.leaves(p4), jax.tree.leaves(p1)):
-    np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5 * max(1.0, float(m1["grad_norm"])))
-print("OK", float(m1["loss"]), float(m4["loss"]))
+
+def check(name):
+    cfg = get_config(name)
+    sampler = loop.make_sampler(cfg, [syn.scene(0), syn.scene(1)])
+    batch = sampler.batch(0, batch_size=4, seed=0)
+    tx = optax.sgd(1.0)                      # params_after - params_before = -gradient
+    state0 = jax.device_get(jax.jit(lambda r: S.init_train_state(cfg, r, tx))(jax.random.key(0)))
+    out = {}
+    for n in (1, 4):
+        mesh = S.make_mesh(jax.devices()[:n])
+        fn = S.make_train_step(cfg, tx, mesh=mesh)
+        state, m = fn(S.put_replicated(state0, mesh), S.put_batch(batch, mesh))
+        if n == 4:
+            assert len(state.params["det_ref"].sharding.device_set) == 4
+        out[n] = (jax.device_get(state.params), jax.device_get(m))
+    (p1, m1), (p4, m4) = out[1], out[4]
+    np.testing.assert_allclose(m4["loss"], m1["loss"], rtol=1e-5)
+    np.testing.assert_allclose(m4["grad_norm"], m1["grad_norm"], rtol=1e-4)
+    for a, b in zip(jax.tree.leaves(p4), jax.tree.leaves(p1)):
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5 * max(1.0, float(m1["grad_norm"])))
+    print("OK", name, float(m1["loss"]), float(m4["loss"]))
+
+check("tiny_f3")                              # optax's jitted Hungarian
+check("tiny_f1:matcher='hungarian_host'")     # scipy through pure_callback, on sharded inputs
 """
 
 
@@ -175,7 +180,7 @@ def test_four_device_step_equals_one_device(env, tmp_path):
     change is the gradient itself (Adam's first step, g/|g|, would amplify float noise)."""
     env4 = dict(env, XLA_FLAGS=(env.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=4").strip())
     p = subprocess.run([sys.executable, "-c", SHARDED], env=env4, capture_output=True, text=True, timeout=600)
-    assert p.returncode == 0 and "OK" in p.stdout, p.stderr[-3000:]
+    assert p.returncode == 0 and p.stdout.count("OK") == 2, p.stderr[-3000:]
 
 
 @pytest.fixture(scope="module")

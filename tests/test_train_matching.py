@@ -32,7 +32,7 @@ GRID = list(itertools.product(
     [(8, 5), (5, 8), (1, 4), (0, 3), (3, 0), (20, 12)],  # (Q, G): more GT than queries too
     [0, 2],        # padded GT
     [0, 3],        # invalid queries (dead track slots)
-    ["hungarian"],
+    ["hungarian", "hungarian_host"],
 ))
 
 

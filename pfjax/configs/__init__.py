@@ -141,8 +141,10 @@ def f3() -> Config:
 
 
 def _tiny_train(stage: str) -> Config:
+    # optax's jitted Hungarian: on 16 x 16 costs it is ~2x faster than the host callbacks of
+    # "hungarian_host" (the default, for the CPU default's 500 x 128 costs; BENCHMARKS.md "Session 8").
     cfg = _stage(tiny, stage, batch_size=4, total_steps=450, warmup_steps=0, lr=2e-3, gt_capacity=16,
-                 checkpoint_every=10)
+                 checkpoint_every=10, matcher="hungarian")
     # No dropout: the training tests overfit a few clips (and compare runs to float tolerance).
     return cfg.replace(model=cfg.model.replace(dropout=0.0))
 

@@ -31,6 +31,8 @@ class BackboneConfig(_Replace):
     widths: tuple = (32, 64, 128)      # small_cnn stage widths (strides 4, 8, 16)
     blocks: tuple = (0, 1, 1)          # small_cnn residual 3x3 conv blocks per stage
     out_channels: int = 64             # neck output (= model dim C after input projection)
+    conv3x3: str = "matmul"            # small_cnn's residual convs: "matmul" (im2col, backbone.Conv3x3) |
+                                       # "xla" (nn.Conv; same parameters and outputs, slower gradients on CPU)
     dtype: str = "float32"
 
 
@@ -131,7 +133,8 @@ class TrainConfig(_Replace):
     warmup_steps: int = 500
     grad_clip: float = 35.0
     # Matching and losses (§6).
-    matcher: str = "hungarian"         # pfjax.train.matching.MATCHERS
+    matcher: str = "hungarian_host"    # pfjax.train.matching.MATCHERS (scipy on the host, as the released
+                                       # code's HungarianAssigner3D; "hungarian": optax's jitted solver)
     cls_weight: float = 2.0            # focal, in the cost and the loss
     l1_weight: float = 0.25
     code_weights: tuple = (1.0,) * 8 + (0.2, 0.2)

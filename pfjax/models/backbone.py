@@ -62,6 +62,23 @@ def space_to_depth(x, r):
     return x.reshape(n, h // r, w // r, r * r * c)
 
 
+class Conv3x3(nn.Module):
+    """A 3x3, stride-1, 'SAME' convolution written as im2col + one matmul: the parameters and the
+    output of ``nn.Conv(features, (3, 3), padding=1)`` (kernel [3, 3, Cin, Cout], bias [Cout]), but
+    its gradients are matmuls too. Inside the jitted training step XLA:CPU emitted the kernel
+    gradient of ``nn.Conv`` as a slow loop (0.84 of a 3.3 s f1 step; BENCHMARKS.md "Session 8")."""
+    features: int
+
+    @nn.compact
+    def __call__(self, x):                                           # [N, H, W, Cin]
+        n, h, w, c = x.shape
+        kernel = self.param("kernel", nn.initializers.lecun_normal(), (3, 3, c, self.features))
+        bias = self.param("bias", nn.initializers.zeros, (self.features,))
+        p = jnp.pad(x, ((0, 0), (1, 1), (1, 1), (0, 0)))
+        cols = jnp.concatenate([p[:, dy:dy + h, dx:dx + w] for dy in range(3) for dx in range(3)], -1)
+        return cols @ kernel.reshape(9 * c, self.features) + bias   # [N, H, W, Cout]
+
+
 class SmallCNN(nn.Module):
     """CPU default: three stages at strides 4, 8, 16. Each stage is a space-to-depth
     (x4, then x2) + Dense (a strided patch conv written as a matmul, which XLA:CPU runs near
@@ -69,14 +86,16 @@ class SmallCNN(nn.Module):
     widths: tuple = (32, 64, 128)
     blocks: tuple = (0, 1, 1)
     out_channels: int = 128
+    conv3x3: str = "matmul"            # "matmul": Conv3x3 | "xla": nn.Conv (same parameters)
 
     @nn.compact
     def __call__(self, x):
+        conv = {"matmul": Conv3x3, "xla": lambda w, name: nn.Conv(w, (3, 3), padding=1, name=name)}[self.conv3x3]
         for i, (w, b) in enumerate(zip(self.widths, self.blocks)):
             x = nn.Dense(w, name=f"patch{i}")(space_to_depth(x, 4 if i == 0 else 2))
             x = nn.relu(nn.GroupNorm(num_groups=min(8, w), name=f"gn{i}")(x))
             for j in range(b):
-                y = nn.Conv(w, (3, 3), padding=1, name=f"res{i}_{j}")(x)
+                y = conv(w, name=f"res{i}_{j}")(x)
                 x = nn.relu(x + nn.GroupNorm(num_groups=min(8, w), name=f"gn{i}_{j}")(y))
         return nn.Dense(self.out_channels, name="proj")(x)
 
@@ -151,7 +170,7 @@ class VoVNet99(nn.Module):
 
 def make_backbone(bcfg, name="backbone"):
     if bcfg.name == "small_cnn":
-        return SmallCNN(tuple(bcfg.widths), tuple(bcfg.blocks), bcfg.out_channels, name=name)
+        return SmallCNN(tuple(bcfg.widths), tuple(bcfg.blocks), bcfg.out_channels, bcfg.conv3x3, name=name)
     if bcfg.name == "resnet50":
         return ResNet50(bcfg.out_channels, name=name)
     if bcfg.name == "vovnet99":

@@ -3,8 +3,8 @@ optional stage f0 (the image branch alone on the auxiliary 2-D loss, ``step.imag
 
 Modules, each a plain-JAX piece (Flax stays in pfjax.models):
 
-* ``matching``   -- focal + L1 matching cost, named matchers (``MATCHERS``: hungarian via
-  ``optax.assignment.hungarian_algorithm``, greedy); ``match``, ``match_layers``, ``match_cost``.
+* ``matching``   -- focal + L1 matching cost, named matchers (``MATCHERS``: hungarian_host via
+  scipy on the host, hungarian via ``optax.assignment.hungarian_algorithm``, greedy); ``match``, ``match_layers``, ``match_cost``.
 * ``losses``     -- ``sigmoid_focal_loss``, ``detection_losses`` (focal + weighted L1),
   ``motion_targets`` / ``motion_loss``.
 * ``assignment`` -- MOTR-style assignment on the tracker's ``TrackerState``: ``assign``,

@@ -7,6 +7,9 @@ so the solver always sees finite numbers. Every match is computed under
 
 * ``"hungarian"``: ``optax.assignment.hungarian_algorithm`` (jittable, vmappable) — the
   training default;
+* ``"hungarian_host"``: the same optimum from ``scipy.optimize.linear_sum_assignment`` on the host
+  (``jax.pure_callback``), on the real sub-matrix only: the CPU configs' default, as the jitted
+  solver's sequential loops took ~0.6 of a 3.3 s f1 step on 2 CPU cores (BENCHMARKS.md "Session 8");
 * ``"greedy"``: lowest cost first, one pass (cheap, not optimal; for ablations/debug).
 
 A match is returned as ``gt_index [Q] int32``: the GT column matched to each query, or
@@ -16,6 +19,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optax
 
 NO_MATCH = -1
@@ -85,6 +89,29 @@ def hungarian_matcher(cost, real):
     return _pairs_to_index(rows, cols, real, q)
 
 
+def _host_assignment(cost, real):
+    """numpy: cost [Q, G], real [Q, G] bool -> gt_index [Q] int32, scipy on the real rows/columns."""
+    from scipy.optimize import linear_sum_assignment
+
+    rows, cols = np.flatnonzero(real.any(1)), np.flatnonzero(real.any(0))
+    gt_index = np.full(cost.shape[0], NO_MATCH, np.int32)
+    if rows.size and cols.size:
+        r, c = linear_sum_assignment(cost[np.ix_(rows, cols)])    # finite: match_cost bounds the rest
+        ok = real[rows[r], cols[c]]
+        gt_index[rows[r][ok]] = cols[c][ok]
+    return gt_index
+
+
+def host_hungarian_matcher(cost, real):
+    """cost [Q, G], real [Q, G] bool -> gt_index [Q]: scipy's optimal assignment via pure_callback."""
+    q = cost.shape[0]
+    if q == 0 or cost.shape[1] == 0:
+        return jnp.full((q,), NO_MATCH, jnp.int32)
+    out = jax.ShapeDtypeStruct((q,), jnp.int32)
+    return jax.pure_callback(lambda c, r: _host_assignment(np.asarray(c), np.asarray(r)), out, cost, real,
+                             vmap_method="sequential")
+
+
 def greedy_matcher(cost, real):
     """cost [Q, G], real [Q, G] -> gt_index [Q]: repeatedly take the cheapest free real pair."""
     q, g = cost.shape
@@ -106,7 +133,7 @@ def greedy_matcher(cost, real):
     return gt_index
 
 
-MATCHERS = {"hungarian": hungarian_matcher, "greedy": greedy_matcher}
+MATCHERS = {"hungarian": hungarian_matcher, "hungarian_host": host_hungarian_matcher, "greedy": greedy_matcher}
 
 
 def match(*, logits, boxes, gt_boxes, gt_labels, gt_mask, query_mask=None, strategy: str = "hungarian",
