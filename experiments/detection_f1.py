@@ -6,15 +6,17 @@ score distribution, on a split of a nuScenes-format world.
 Every frame is decoded from an empty tracker state (``pfjax.tracker.detect_sequence``), exported
 with ``pfjax.eval.export.detection_submission`` and scored by ``pfjax.eval.detection``.
 
-Result (2026-12-13, 2-vCPU Xeon CPU box, beside a training run, 1.7 min wall), the f1 detector as
-trained in experiments/first_results.sh (leg 5, f1_ps2 step 1000):
+Result (2026-12-14, 2-vCPU Xeon CPU box, alone, 1.5 min wall), the f1 detector as trained in
+experiments/first_results.sh (leg 6, f1_ps3 step 3000):
 
-    python experiments/detection_f1.py --checkpoint /work/runs/f1_ps2/checkpoints/1000 --dataroot /work/worlds/val_s2 --split val
+    python experiments/detection_f1.py --checkpoint /work/runs/f1_ps3/checkpoints/3000 --dataroot /work/worlds/val_s2 --split val
 
-mAP 0.0537, NDS 0.0685 (AP car 0.053, pedestrian 0.034, traffic cone 0.271, barrier 0.179, others
-0.000; mATE 1.02 m, mASE 0.72, mAOE 0.98 rad); max score 0.607, 90.2 boxes per frame above 0.3,
-6.3 above 0.4 (traffic cones and barriers only). Car boxes above 0.3: 36.2 per frame, 12.2% within
-2 m of a car GT, 0 duplicates, median 5.5 m from the nearest; pedestrians 41.4, 10.7%, 8.9 m.
+mAP 0.0941, NDS 0.1333 (AP car 0.095, pedestrian 0.102, traffic cone 0.436, barrier 0.281,
+construction vehicle 0.028, others 0.000; mATE 1.00 m, mASE 0.62, mAOE 0.77 rad); max score 0.738,
+62.0 boxes per frame above 0.3, 10.4 above 0.4 (of those, over 400 frames: 1955 traffic cones,
+1098 barriers, 839 pedestrians, 288 cars). Car boxes above 0.3: 34.6 per frame, 15.7% within 2 m
+of a car GT, 0.1% duplicates, median 4.8 m from the nearest; pedestrians 14.8, 24.8%, 4.8 m.
+(Leg 5, f1_ps2 step 1000: mAP 0.0537, NDS 0.0685, nothing of a tracking class above 0.4.)
 """
 from __future__ import annotations
 

@@ -23,7 +23,7 @@ mkdir -p "$OUT"
 has() { [[ " $STAGES " == *" $1 "* ]]; }
 say() { echo "[first_results $(date +%H:%M:%S)] $*"; }
 
-# f1_ps2's model options; f1 leg 6 and f3 train them on the released targets (valid_flag=True).
+# f1_ps2's model options; f1 legs 6-7 and f3 train them on the released targets (valid_flag=True).
 F3="multiview_pe=False,point_sampling=True,point_sampling_layers=True"
 if has f1; then
   # The detector as it was trained (BENCHMARKS.md "First results", "Session 6"): five legs, each --init from the last.
@@ -38,37 +38,40 @@ if has f1; then
   pfjax train --config "f1:$PS,point_sampling_layers=True,total_steps=300,warmup_steps=20" --dataroot "$TRAIN" --version $V --workdir "$RUNS/f1_ctl" --init "$RUNS/f1_psl/checkpoints/400" --no-progress
   say "f1 leg 5 -> $RUNS/f1_ps2 (1000 steps)"
   pfjax train --config "f1:$PS,point_sampling_layers=True,total_steps=1000,warmup_steps=20" --dataroot "$TRAIN" --version $V --workdir "$RUNS/f1_ps2" --init "$RUNS/f1_ctl/checkpoints/300" --no-progress
-  # Leg 6 (session 7, training across sessions): the released targets (valid_flag=True), 3000 steps.
-  # f3_ps below still starts from leg 5 (f1_ps2 step 1000), as shipped; move it to f1_ps3 once leg 6 beats it.
+  # Leg 6 (sessions 7-8): the released targets (valid_flag=True), 3000 steps (val_s2 mAP 0.054 -> 0.094).
+  # Session 8 resumed it at step 731 with matcher='hungarian_host' (now the default; same optimum, faster).
   say "f1 leg 6 -> $RUNS/f1_ps3 (valid_flag=True, 3000 steps)"
   pfjax train --config "f1:$F3,total_steps=3000,warmup_steps=20" --dataroot "$TRAIN" --version $V --workdir "$RUNS/f1_ps3" --init "$RUNS/f1_ps2/checkpoints/1000" --no-progress
+  # Leg 7 (session 8 on, training across sessions): 4000 more steps; f3 moves to it once it beats leg 6.
+  say "f1 leg 7 -> $RUNS/f1_ps4 (4000 steps)"
+  pfjax train --config "f1:$F3,total_steps=4000,warmup_steps=20" --dataroot "$TRAIN" --version $V --workdir "$RUNS/f1_ps4" --init "$RUNS/f1_ps3/checkpoints/3000" --no-progress
 fi
 if has f3; then
   # f3 trains on the released code's targets (valid_flag=True: GT with >= 1 LiDAR/radar point), as the devkit scores.
-  say "f3 -> $RUNS/f3_ps"
-  pfjax train --config "f3:$F3" --dataroot "$TRAIN" --version $V --workdir "$RUNS/f3_ps" --init "$RUNS/f1_ps2/checkpoints/1000" --no-progress
+  say "f3 -> $RUNS/f3_ps3"
+  pfjax train --config "f3:$F3" --dataroot "$TRAIN" --version $V --workdir "$RUNS/f3_ps3" --init "$RUNS/f1_ps3/checkpoints/3000" --no-progress
 fi
 # tracker.record_threshold tuned on the training world's 4 val scenes (experiments/record_threshold.py), used by every later row.
 tuned() { python -c "import json; print(json.load(open('experiments/results/record_threshold.json'))['meta']['chosen'])"; }
 if has eval; then
   say "eval on $VAL val"
-  python experiments/detection_f1.py --checkpoint "$RUNS/f1_ps2" --dataroot "$VAL" --split val | tee "$OUT/detection_f1.txt"
-  python experiments/image_dependence.py --checkpoint "$RUNS/f1_ps2" --dataroot "$VAL" | tee "$OUT/image_dependence_f1.txt"
-  python experiments/record_threshold.py --checkpoint "$RUNS/f3_ps" --tune-dataroot "$TRAIN" --dataroot "$VAL"
-  pfjax track --checkpoint "$RUNS/f3_ps" --config ":record_threshold=$(tuned)" --dataroot "$VAL" --version $V --split val --out "$OUT/f3_val_s2.json"
+  python experiments/detection_f1.py --checkpoint "$RUNS/f1_ps3/checkpoints/3000" --dataroot "$VAL" --split val | tee "$OUT/detection_f1.txt"
+  python experiments/image_dependence.py --checkpoint "$RUNS/f1_ps3/checkpoints/3000" --dataroot "$VAL" | tee "$OUT/image_dependence_f1.txt"
+  python experiments/record_threshold.py --checkpoint "$RUNS/f3_ps3" --tune-dataroot "$TRAIN" --dataroot "$VAL"
+  pfjax track --checkpoint "$RUNS/f3_ps3" --config ":record_threshold=$(tuned)" --dataroot "$VAL" --version $V --split val --out "$OUT/f3_val_s2.json"
   pfjax eval --dataroot "$VAL" --version $V --split val --results "$OUT/f3_val_s2.json" --out "$OUT/f3_val_s2_metrics" | tee "$OUT/f3_val_s2_eval.txt"
 fi
 if has tables; then
   say "inference-only tables (record_threshold=$(tuned))"
   for t in forecasting extension_sweep output_policy; do
-    python experiments/$t.py --checkpoint "$RUNS/f3_ps" --config ":record_threshold=$(tuned)" --dataroot "$VAL"
+    python experiments/$t.py --checkpoint "$RUNS/f3_ps3" --config ":record_threshold=$(tuned)" --dataroot "$VAL"
   done
-  python experiments/tbd_baselines.py --checkpoint "$RUNS/f1_ps2" --pftrack "$OUT/f3_val_s2.json"
+  python experiments/tbd_baselines.py --checkpoint "$RUNS/f1_ps3/checkpoints/3000" --pftrack "$OUT/f3_val_s2.json"
 fi
 if has variants; then
   say "trained-variant tables"
   for t in ablation prediction_length attention; do
-    python experiments/$t.py --f1 "$RUNS/f1_ps2" --base "f3:$F3" --runs-dir "$RUNS/variants" --steps 150 --eval-overrides "record_threshold=$(tuned)"
+    python experiments/$t.py --f1 "$RUNS/f1_ps3/checkpoints/3000" --base "f3:$F3" --runs-dir "$RUNS/variants" --steps 150 --eval-overrides "record_threshold=$(tuned)"
   done
 fi
 say "done"

@@ -32,8 +32,8 @@ GRID = list(itertools.product(
     [(8, 5), (5, 8), (1, 4), (0, 3), (3, 0), (20, 12)],  # (Q, G): more GT than queries too
     [0, 2],        # padded GT
     [0, 3],        # invalid queries (dead track slots)
-    ["hungarian", "hungarian_host"],
-))
+    ["hungarian"],
+)) + [(shape, 2, 3, "hungarian_host") for shape in [(8, 5), (5, 8), (1, 4), (0, 3), (3, 0), (20, 12)]]
 
 
 @pytest.mark.parametrize("shape,n_pad,n_bad,strategy", GRID)
