@@ -18,29 +18,20 @@
 
 Writes experiments/results/forecasting.{json,md}.
 
-Result, 2026-12-13, 2-vCPU Intel Xeon CPU box (shared with a training run), 5 min wall: the stage-f1
-DETECTOR at step 1389 (/work/runs/f1_q150 step 1389, the first recipe: 150 queries, no auxiliary head) with record_threshold lowered to 0.3
-(its scores never reach 0.4, see extension_sweep.py):
+Result, 2026-12-14, 2-vCPU Intel Xeon CPU box (beside a training run; ~10 min of its own CPU time),
+the shipped interim model f3_ps3 (f3 150 steps from f1_ps3 step 3000), record_threshold 0.4:
 
-    nice -n 19 python experiments/forecasting.py --checkpoint /work/runs/f1_q150/checkpoints/1389 --config "f1:aux_2d=False,num_queries=150,multiview_pe=False,record_threshold=0.3"
+    nice -n 19 python experiments/forecasting.py --checkpoint /work/runs/f3_ps3
 
 | method | ADE | FDE | miss rate (FDE > 2 m) | pairs | paper ADE | paper FDE |
 |---|---|---|---|---|---|---|
-| PF-Track (learned forecasts) | 3.190 | 4.921 | 0.575 | 1393 | 1.880 | 2.380 |
-| constant velocity (same pairs) | 3.191 | 4.921 | 0.577 | 1393 | 2.100 | 2.640 |
-| prediction=False at inference (its own pairs) | 3.155 | 4.848 | 0.564 | 1412 | - | - |
+| PF-Track (learned forecasts) | 2.479 | 3.687 | 0.500 | 192 | 1.880 | 2.380 |
+| constant velocity (same pairs) | 2.476 | 3.675 | 0.453 | 192 | 2.100 | 2.640 |
+| prediction=False at inference (its own pairs) | 2.474 | 3.673 | 0.453 | 192 | - | - |
 
-| setting | inference | AMOTA | AMOTP | RECALL | MOTA | IDS | boxes | ADE | FDE | paper AMOTA | paper IDS |
-|---|---|---|---|---|---|---|---|---|---|---|---|
-| learned motion head, extension | - | 0.000 | 1.990 | 0.029 | 0.000 | 139 | 18029 | 3.190 | 4.921 | 0.408 | 166 |
-| learned motion head, no extension | extension=False | 0.000 | 2.000 | 0.000 | 0.000 | 0 | 27371 | 3.025 | 4.625 | 0.391 | 471 |
-| velocity propagation, extension | prediction=False | 0.000 | 1.990 | 0.029 | 0.000 | 140 | 18039 | 3.155 | 4.848 | 0.382 | 192 |
-| velocity propagation, no extension | prediction=False, extension=False | 0.000 | 2.000 | 0.000 | 0.000 | 0 | 27389 | 3.039 | 4.645 | 0.374 | 478 |
-
-Learned and constant-velocity forecasts agree because this f1 model predicts almost no motion at
-all: on scene 0 the mean 4-s displacement is 0.004 m (motion head) and 0.04 m (decoded velocity),
-while the GT moves 1.5 m/s on average; the errors are the ~3 m centre error plus the GT's own
-motion. Rerun on /work/runs/f3_q500.
+Tracking: AMOTA 0.000, recall 0.000 in all four settings (1004-1106 boxes). The learned forecasts
+are no better than constant velocity (paper: 11% better ADE): 150 f3 steps have not taught the
+motion head more than the decoded velocity, and the 192 true-positive pairs are few.
 """
 import sys
 from pathlib import Path
