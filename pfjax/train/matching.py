@@ -5,11 +5,11 @@ columns and invalid query rows are pushed to one finite upper bound, then ``nan_
 so the solver always sees finite numbers. Every match is computed under
 ``stop_gradient``. Matching strategies are named in ``MATCHERS``:
 
-* ``"hungarian"``: ``optax.assignment.hungarian_algorithm`` (jittable, vmappable) — the
-  training default;
-* ``"hungarian_host"``: the same optimum from ``scipy.optimize.linear_sum_assignment`` on the host
-  (``jax.pure_callback``), on the real sub-matrix only: the CPU configs' default, as the jitted
-  solver's sequential loops took ~0.6 of a 3.3 s f1 step on 2 CPU cores (BENCHMARKS.md "Session 8");
+* ``"hungarian_host"``: ``scipy.optimize.linear_sum_assignment`` on the host (``jax.pure_callback``),
+  on the real sub-matrix only, as the released code's assigner: the default (``TrainConfig.matcher``);
+* ``"hungarian"``: the same optimum from ``optax.assignment.hungarian_algorithm`` (jittable,
+  vmappable; the tiny test configs). Its sequential loops took ~0.6 of a 3.3 s f1 step in one
+  profile on 2 CPU cores, but on fresh weights the two are within noise (BENCHMARKS.md "Session 8");
 * ``"greedy"``: lowest cost first, one pass (cheap, not optimal; for ablations/debug).
 
 A match is returned as ``gt_index [Q] int32``: the GT column matched to each query, or
