@@ -3,13 +3,16 @@ timed in one process on the same batch (compile separately, then the median of -
 
     python experiments/train_step_time.py --dataroot /work/worlds/train_s1 \\
         --config "f1:multiview_pe=False,point_sampling=True,point_sampling_layers=True" \\
-        --variants "matcher='hungarian',conv3x3='xla'" "matcher='hungarian'" "matcher='hungarian_host'"
+        --variants "matcher='hungarian',conv3x3='xla'" "matcher='hungarian'" "" [--profile]
 
 Each variant is a list of config overrides applied to --config ("" = the config as it is). The
 batch is the sampler's first batch of the split (B = the config's batch size); the state is a
 fresh initialisation (its values do not change the work done). Without --dataroot a one-scene
-world is generated in a temporary directory. Result (BENCHMARKS.md "Session 8", this project's
-2-vCPU box): f1 3.00 s/step (optax Hungarian + nn.Conv) -> 1.50 (Conv3x3) -> 1.11 (scipy matcher).
+world is generated in a temporary directory. ``--profile`` also prints, per variant, the XLA ops
+taking the most time over 2 steps (``jax.profiler.trace``, per step). Result (2026-12-14, this
+project's 2-vCPU box alone, fresh weights): 4.01 s/step (optax Hungarian + nn.Conv) -> 1.59
+(Conv3x3) -> 1.64 (Conv3x3 + scipy matcher, the default; within noise of 1.59); BENCHMARKS.md
+"Session 8".
 """
 from __future__ import annotations
 
@@ -42,7 +45,28 @@ def time_step(cfg, scenes, reps: int) -> dict:
         t = time.perf_counter()
         jax.block_until_ready(step(state, batch))
         times.append(time.perf_counter() - t)
-    return dict(compile_s=compile_s, s_per_step=float(np.median(times)), reps=reps)
+    return dict(compile_s=compile_s, s_per_step=float(np.median(times)), reps=reps, run=lambda: step(state, batch))
+
+
+def top_ops(run, n: int = 12) -> list:
+    """[(ms per step, op name)] of the XLA ops that took longest over 2 calls of ``run``."""
+    import collections
+    import glob
+    import gzip
+    import json
+
+    import jax
+
+    with tempfile.TemporaryDirectory() as d:
+        with jax.profiler.trace(d, create_perfetto_trace=True):
+            for _ in range(2):
+                jax.block_until_ready(run())
+        events = json.load(gzip.open(sorted(glob.glob(d + "/**/*.trace.json.gz", recursive=True))[-1]))["traceEvents"]
+    total = collections.Counter()
+    for e in events:
+        if e.get("ph") == "X" and not e["name"].startswith(("ThunkExecutor", "$", "Pjit", "Common")):
+            total[e["name"]] += e["dur"] / 2e3
+    return [(ms, name) for name, ms in total.most_common(n)]
 
 
 def main(argv=None) -> int:
@@ -54,6 +78,7 @@ def main(argv=None) -> int:
     p.add_argument("--version", default="v1.0-trainval")
     p.add_argument("--split", default="train")
     p.add_argument("--reps", type=int, default=5, help="timed steps per variant (median reported)")
+    p.add_argument("--profile", action="store_true", help="also list each variant's slowest XLA ops")
     args = p.parse_args(argv)
 
     from common import machine
@@ -75,6 +100,9 @@ def main(argv=None) -> int:
         for v in args.variants:
             r = time_step(apply_overrides(base, v), scenes, args.reps)
             print(f"| {v or '(as configured)'} | {r['compile_s']:.0f} | {r['s_per_step']:.3f} |", flush=True)
+            if args.profile:
+                for ms, name in top_ops(r["run"]):
+                    print(f"    {ms:8.1f} ms/step  {name}", flush=True)
     return 0
 
 
