@@ -126,6 +126,8 @@ def test_configs_registry_and_overrides():
     with pytest.raises(ValueError, match="max_age='abc'"):      # not a silent string
         get_config("tiny:max_age=abc")
     assert get_config("tiny:matcher=greedy").train.matcher == "greedy"
+    cfg = get_config("tiny:image_size=(64, 32),max_age=2,widths=(8,16,32)")   # tuples keep their commas
+    assert cfg.model.image_size == (64, 32) and cfg.tracker.max_age == 2 and cfg.model.backbone.widths == (8, 16, 32)
 
 
 def test_config_from_dict_round_trips_and_fills_legacy_fields():

@@ -244,13 +244,25 @@ def get_config(name: str) -> Config:
     return apply_overrides(CONFIGS[base](), rest)
 
 
+def _split_top_level(s: str) -> list:
+    """Split ``s`` at the commas outside brackets: "a=1,b=(2, 3)" -> ["a=1", "b=(2, 3)"]."""
+    items, depth, start = [], 0, 0
+    for i, ch in enumerate(s):
+        depth += (ch in "([{") - (ch in ")]}")
+        if ch == "," and depth == 0:
+            items.append(s[start:i])
+            start = i + 1
+    return items + [s[start:]]
+
+
 def apply_overrides(cfg: Config, overrides: str) -> Config:
-    """``"field=value,field=value"`` (values parsed as Python literals) applied to ``cfg``; a word
-    where a number / bool / tuple belongs is a ValueError naming field and value."""
+    """``"field=value,field=value"`` (values parsed as Python literals, tuples too:
+    ``image_size=(640,224)``) applied to ``cfg``; a word where a number / bool / tuple belongs is
+    a ValueError naming field and value."""
     if not overrides:
         return cfg
     kw = {}
-    for item in overrides.split(","):
+    for item in _split_top_level(overrides):
         k, _, v = item.partition("=")
         try:
             kw[k.strip()] = ast.literal_eval(v.strip())
