@@ -76,6 +76,18 @@ def candidate_report(scenes, outputs, threshold=0.3, classes=("car", "pedestrian
     return "\n".join(lines)
 
 
+def precision_report(summary, classes=("car", "pedestrian"), recalls=(0.1, 0.2, 0.3), dist_th=2.0) -> str:
+    """Precision at a few recalls on the 2 m detection PR curve. Tracking's MOTAR at recall r is
+    1 - (FP + IDS) / TP, positive only where precision beats 1/2: below that AMOTA is 0 whatever the
+    tracker does with identities."""
+    lines = []
+    for c in classes:
+        prec = np.asarray(summary["_metric_data"][f"{c}:{dist_th}"]["precision"])     # on recall 0, 0.01, ... 1
+        lines.append(f"{c} precision at recall " + ", ".join(f"{r:.1f}: {prec[round(100 * r)]:.3f}" for r in recalls)
+                     + f" ({dist_th:g} m; AMOTA needs > 0.5)")
+    return "\n".join(lines)
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--checkpoint", required=True, help="f1 training workdir, checkpoint or shipped-model folder")
@@ -115,6 +127,7 @@ def main(argv=None):
     print(f"mAP {r['mean_ap']:.4f}  NDS {r['nd_score']:.4f}")
     print("AP: " + ", ".join(f"{k} {v:.3f}" for k, v in r["mean_dist_aps"].items()))
     print("TP errors: " + ", ".join(f"{k} {v:.3f}" for k, v in r["tp_errors"].items()))
+    print(precision_report(r))
     return 0
 
 

@@ -184,3 +184,15 @@ def test_detection_f1_candidate_precision_counts_hits_duplicates_and_misses(tiny
     assert detection_f1.main(args + ["--candidate-threshold", "0.0", "--candidates-vs-all-gt"]) == 0
     out = capsys.readouterr().out
     assert out.count("car boxes above 0.0:") == 2 and "pedestrian boxes above 0.0:" in out and "mAP" in out
+    assert "pedestrian precision at recall 0.1:" in out
+
+
+def test_detection_f1_precision_report_reads_the_2m_curve_at_each_recall():
+    import detection_f1
+
+    prec = np.linspace(1.0, 0.0, 101)                                   # precision 1 - recall
+    md = {f"{c}:2.0": {"precision": prec.tolist()} for c in ("car", "pedestrian")}
+    md["car:2.0"] = {"precision": (prec * 0.5).tolist()}
+    out = detection_f1.precision_report({"_metric_data": md})
+    assert "car precision at recall 0.1: 0.450, 0.2: 0.400, 0.3: 0.350" in out
+    assert "pedestrian precision at recall 0.1: 0.900, 0.2: 0.800, 0.3: 0.700" in out
