@@ -23,32 +23,43 @@ import common  # noqa: E402
 RELEASED = 0.4
 
 
-def choose(grid, amotas):
-    """The threshold with the best AMOTA; ties: the one closest to the released 0.4."""
-    return max(zip(grid, amotas), key=lambda ta: (ta[1], -abs(ta[0] - RELEASED)))[0]
+def choose(grid, amotas, released=RELEASED):
+    """The setting with the best AMOTA; ties: the one closest to the released value."""
+    return max(zip(grid, amotas), key=lambda ta: (ta[1], -abs(ta[0] - released)))[0]
 
 
-def main(argv=None):
-    p = common.inference_parser(__doc__)
-    p.add_argument("--tune-dataroot", default="/work/worlds/train_s1")
-    p.add_argument("--tune-split", default="val")
-    p.add_argument("--thresholds", default="0.2,0.25,0.3,0.35,0.4", help="record_threshold grid")
-    args = p.parse_args(argv)
+def tuned_sweep(args, field: str, grid, released, title: str, out_name: str):
+    """Sweep ``field`` over ``grid`` on the tuning split, report the chosen and the released value
+    on the eval split; writes results/OUT_NAME.{json,md} (meta: ``chosen``)."""
     args.checkpoint = str(common.resolve_checkpoint(args.checkpoint or common.default_checkpoint()))  # one step
-    grid = [float(x) for x in args.thresholds.split(",")]
-    settings = [(f"record_threshold={t}", dict(record_threshold=t)) for t in grid]
+    settings = [(f"{field}={v}", {field: v}) for v in grid]
     tune = common.run_settings(_on(args, args.tune_dataroot, args.tune_split), settings)
-    best = choose(grid, [r["amota"] for r in tune])
-    chosen = [(f"record_threshold={t}", dict(record_threshold=t)) for t in dict.fromkeys([best, RELEASED])]
+    best = choose(grid, [r["amota"] for r in tune], released)
+    chosen = [(f"{field}={v}", {field: v}) for v in dict.fromkeys([best, released])]
     rows = [dict(r, split=f"tune ({args.tune_dataroot} {args.tune_split})") for r in tune]
     rows += [dict(r, split=f"eval ({args.dataroot} {args.split})") for r in common.run_settings(args, chosen)]
     cols = [("split", "split"), ("setting", "row"), *common.METRIC_COLUMNS, ("boxes", "num_boxes")]
-    md = (common.header("Record threshold, tuned on a separate split (inference only)", args, rows)
-          + common.markdown_table(rows, cols)
-          + f"\nTuned on {args.tune_dataroot} {args.tune_split}: record_threshold={best} (best AMOTA; ties: closest "
-          f"to the released {RELEASED}).\n")
-    common.save_results(args.out_name or "record_threshold", rows, md,
+    md = (common.header(title, args, rows) + common.markdown_table(rows, cols)
+          + f"\nTuned on {args.tune_dataroot} {args.tune_split}: {field}={best} (best AMOTA; ties: closest "
+          f"to the released {released}).\n")
+    common.save_results(args.out_name or out_name, rows, md,
                         meta=dict(vars(args), chosen=best, machine=common.machine()), out_dir=args.out_dir)
+    return best
+
+
+def tuning_parser(doc):
+    p = common.inference_parser(doc)
+    p.add_argument("--tune-dataroot", default="/work/worlds/train_s1")
+    p.add_argument("--tune-split", default="val")
+    return p
+
+
+def main(argv=None):
+    p = tuning_parser(__doc__)
+    p.add_argument("--thresholds", default="0.2,0.25,0.3,0.35,0.4", help="record_threshold grid")
+    args = p.parse_args(argv)
+    tuned_sweep(args, "record_threshold", [float(x) for x in args.thresholds.split(",")], RELEASED,
+                "Record threshold, tuned on a separate split (inference only)", "record_threshold")
     return 0
 
 

@@ -196,3 +196,35 @@ def test_detection_f1_precision_report_reads_the_2m_curve_at_each_recall():
     out = detection_f1.precision_report({"_metric_data": md})
     assert "car precision at recall 0.1: 0.450, 0.2: 0.400, 0.3: 0.350" in out
     assert "pedestrian precision at recall 0.1: 0.900, 0.2: 0.800, 0.3: 0.700" in out
+
+
+def test_track_precision_counts_lower_scoring_same_class_neighbours_as_duplicates():
+    import track_precision
+
+    def box(x, score, name="car"):
+        return dict(translation=[x, 0.0, 0.0], tracking_score=score, tracking_name=name, size=[1, 1, 1])
+
+    results = {"a": [box(0.0, 0.9), box(1.0, 0.8), box(1.2, 0.7, "pedestrian"), box(5.0, 0.6)],
+               "b": [box(0.0, 0.5), box(0.5, 0.5)]}                # equal scores: neither outranks the other
+    assert track_precision.duplicate_share(results, radius=1.5) == 1 / 6
+    det = track_precision.as_detections(dict(meta={"use_camera": True}, results=results))
+    assert det["results"]["a"][2]["detection_name"] == "pedestrian" and det["results"]["a"][0]["detection_score"] == 0.9
+
+
+def test_track_fates_split_boxes_by_whether_the_track_was_born_on_an_object():
+    import track_precision
+    from pfjax.eval.gt import Box
+
+    samples = {"s0": dict(scene_token="A", timestamp=0), "s1": dict(scene_token="A", timestamp=1),
+               "s2": dict(scene_token="B", timestamp=0)}
+    gt = {t: [Box(t, (0.0, 0.0, 0.0), (1, 1, 1), (1, 0, 0, 0), (0, 0), 5, "car", -1.0)] for t in samples}
+
+    def box(x, tid, score=0.9, name="car"):
+        return dict(translation=[x, 0.0, 0.0], tracking_score=score, tracking_name=name, tracking_id=tid)
+
+    results = {"s1": [box(5.0, "1"), box(9.0, "2")],               # later frame first: sorted by timestamp
+               "s0": [box(0.5, "1"), box(9.0, "2"), box(0.0, "3", 0.1), box(0.0, "4", name="pedestrian")],
+               "s2": [box(0.0, "1")]}                              # same id, other scene: another track
+    f = track_precision.track_fates(results, gt, samples, min_score=0.3)
+    assert f["tracks"] == 4 and f["born_on_object"] == 2
+    assert f[("on object", "true")] == 2 and f[("on object", "false")] == 1 and f[("false", "false")] == 3

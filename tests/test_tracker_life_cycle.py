@@ -263,3 +263,27 @@ def test_no_extension_low_score_non_tracking_class_is_removed():
     # low score, argmax barrier (class 5): removed
     state, _, aux = run_frame(cfg, state, make_outputs(cfg, tracks=[(slot, 0.3, (6.0, 5.0, 0.0), (0.0, 0.0), 5)]))
     assert not bool(np.asarray(state.live).any()) and int(aux["deaths"]) == 1
+
+
+def test_birth_suppression_skips_fresh_queries_near_a_living_track_or_a_better_candidate():
+    """tracker.birth_suppression (pfjax option): no birth within r m of a same-class track that
+    lives on this frame (committed or extended) or of a higher-scoring same-class candidate;
+    another class or a farther query is born as without the option (0 = off)."""
+    on, off = tiny_cfg(birth_suppression=1.5), CFG
+    z = (0.0, 0.0)
+    frame0 = dict(dets=[(0, 0.9, (5.0, 0.0, 0.0), z), (1, 0.8, (5.5, 0.0, 0.0), z), (2, 0.8, (5.3, 0.0, 0.0), z, 1),
+                        (3, 0.7, (12.0, 0.0, 0.0), z)])
+    for cfg, births in ((off, 4), (on, 3)):
+        state, _, aux = run_frame(cfg, tracker.init_state(cfg), make_outputs(cfg, **frame0))
+        assert int(aux["births"]) == births
+    box = np.asarray(state.box)[np.asarray(state.live)]
+    assert sorted(np.round(box[:, 0], 3)) == [5.0, 5.3, 12.0]          # the 0.8 car at 5.5 m is the duplicate
+    slot = {round(float(x), 1): int(k) for k, x in zip(np.flatnonzero(np.asarray(state.live)), box[:, 0])}
+    # frame 1: the car at 5 m is confident (now at 5.2), the one at 12 m is low (extended in place)
+    frame1 = dict(tracks=[(slot[5.0], 0.9, (5.2, 0.0, 0.0), z), (slot[5.3], 0.9, (5.3, 0.0, 0.0), z, 1),
+                          (slot[12.0], 0.1, (12.0, 0.0, 0.0), z)],
+                  dets=[(0, 0.95, (6.5, 0.0, 0.0), z), (1, 0.9, (12.5, 0.0, 0.0), z), (2, 0.9, (20.0, 0.0, 0.0), z),
+                        (3, 0.9, (7.0, 0.0, 0.0), z)])
+    state1, _, aux = run_frame(on, state, make_outputs(on, **frame1))
+    assert int(aux["births"]) == 2 and int(aux["extended"]) == 1      # 20 m and 7 m (1.8 m from 5.2) are born
+    assert sorted(np.round(np.asarray(state1.box)[np.asarray(state1.live), 0], 3)) == [5.2, 5.3, 7.0, 12.0, 20.0]

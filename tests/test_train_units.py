@@ -194,6 +194,29 @@ def test_motr_assignment_keeps_drops_and_births():
     assert bool(ov) and (np.asarray(src) >= 0).sum() == 3
 
 
+def test_false_positive_tracks_are_born_holding_no_instance_then_background_and_dropped():
+    """train.fp_tracks (MOTR's false-positive track insertion): the best unmatched fresh queries
+    take the slots the matched ones leave, hold NO_GT, and are background (then dropped) next frame."""
+    m, k = 5, 4
+    refined_index = jnp.array([-1, -1, 0, -1, -1, 1, -1, -1, -1], jnp.int32)     # fresh 2 matched, slot 0 kept
+    scores = jnp.array([0.9, 0.1, 0.2, 0.8, 0.3, 0.5, 0.5, 0.5, 0.5])
+    gt_ids = jnp.array([30, 31])
+    src0, _, _ = assignment.track_sources(refined_index, scores, num_queries=m)
+    assert sorted(np.asarray(src0).tolist()) == [-1, -1, 2, m]                      # off: the matched one only
+    src, new_track, overflow = assignment.track_sources(refined_index, scores, num_queries=m, fp_tracks=2)
+    assert sorted(np.asarray(src).tolist()) == [0, 2, 3, m] and not bool(overflow)  # + the two best unmatched
+    slot_gt = assignment.slot_instances(src, refined_index, gt_ids)
+    held = dict(zip(np.asarray(src).tolist(), np.asarray(slot_gt).tolist()))
+    assert held == {m: 31, 2: 30, 0: assignment.NO_GT, 3: assignment.NO_GT}
+    # one free slot: the matched query (score 0.2) takes it before unmatched ones (0.9, 0.8)
+    three_kept = refined_index.at[m + 1:m + 3].set(jnp.array([0, 1]))
+    src, _, overflow = assignment.track_sources(three_kept, scores, num_queries=m, fp_tracks=3)
+    assert sorted(np.asarray(src).tolist()) == [2, m, m + 1, m + 2] and not bool(overflow)
+    # next frame: the NO_GT slots are background and not kept
+    slot_index, _ = assignment.track_targets(jnp.ones(k, bool), slot_gt, gt_ids, jnp.ones(2, bool))
+    assert [int(slot_index[i]) for i in range(k) if int(slot_gt[i]) == assignment.NO_GT] == [-1, -1]
+
+
 def test_next_state_writes_matched_queries_with_tracker_pieces():
     from pfjax.configs import get_config
     from pfjax.tracker import init_state

@@ -111,6 +111,10 @@ class TrackerConfig(_Replace):
     class_filter: bool = True          # only the 7 tracking classes live and are emitted
     tracking_labels: tuple = TRACKING_LABELS
     ego_rotate: bool = True            # rotate yaw/velocity/stored motion by ego motion (§4 option)
+    birth_suppression: float = 0.0     # pfjax option, not in the released code: a fresh query is not born
+                                       # within this many metres (xy) of a same-class track that lives on
+                                       # this frame, nor of a higher-scoring same-class birth candidate
+                                       # (0 = off, the released behaviour; measured: experiments/birth_suppression.py)
     drop_outside: bool = True          # a track whose propagated ref point leaves pc_range (x, y) dies
                                        # (pfjax: PETR clips such refs; the slot would leak otherwise)
 
@@ -133,6 +137,9 @@ class TrainConfig(_Replace):
     warmup_steps: int = 500
     grad_clip: float = 35.0
     # Matching and losses (§6).
+    fp_tracks: int = 0                 # pfjax option (MOTR's false-positive track insertion, not in the
+                                       # released code): per frame the n best-scoring unmatched fresh queries
+                                       # become tracks holding no GT, background next frame (pfjax.train.assignment)
     matcher: str = "hungarian_host"    # pfjax.train.matching.MATCHERS (scipy on the host, as the released
                                        # code's HungarianAssigner3D; "hungarian": optax's jitted solver)
     cls_weight: float = 2.0            # focal, in the cost and the loss

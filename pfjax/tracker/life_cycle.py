@@ -6,7 +6,8 @@
 * ``life_cycle``: the inference policy: commit confident tracks, extend low-score ones along
   their forecast for < ``max_age`` frames, kill at ``max_age``, on a non-tracking class and
   (``drop_outside``) when propagated out of ``pc_range``,
-  birth confident fresh queries into free slots (highest score first; ``overflow`` flag).
+  birth confident fresh queries into free slots (highest score first; ``overflow`` flag),
+  optionally not near a live track or a better candidate (``birth_suppression``, pfjax).
 * ``emit``: the fixed-shape per-frame output (INTERFACES.md "Tracker outputs").
 """
 from __future__ import annotations
@@ -89,6 +90,24 @@ def allocate_births(candidate, score, free):
     return source, n_cand > n_free
 
 
+def suppressed_births(outputs, state: TrackerState, candidate, committed, extend, M: int, radius: float):
+    """[M] bool: fresh query i lies within ``radius`` m (xy) of a same-class track living on this
+    frame (committed: its refined box; extended: its propagated box) or of a higher-scoring
+    same-class candidate that no track suppressed (one pass over the pairs, as Fast NMS)."""
+    xy, labels, scores = outputs.refined_boxes[:, :2], outputs.labels, outputs.scores
+    fresh_xy, fresh_label, s = xy[:M], labels[:M], scores[:M]
+    track_xy = jnp.where(committed[:, None], xy[M:], state.box[:, :2])                      # [K, 2]
+    track_label = jnp.where(committed, labels[M:], state.label)
+
+    def near(a, b, label_a, label_b):                                                       # [A, B]
+        return (jnp.sum((a[:, None] - b[None]) ** 2, -1) < radius ** 2) & (label_a[:, None] == label_b[None])
+
+    by_track = jnp.any(near(fresh_xy, track_xy, fresh_label, track_label) & (committed | extend)[None], 1)
+    rank = jnp.argsort(jnp.argsort(-s))                                                     # 0 = best score
+    better = (rank[None] < rank[:, None]) & (candidate & ~by_track)[None]                   # [i, j]: j outranks i
+    return by_track | jnp.any(near(fresh_xy, fresh_xy, fresh_label, fresh_label) & better, 1)
+
+
 def life_cycle(cfg, state: TrackerState, outputs):
     """Inference life cycle of one frame -> (state, aux). ``state`` is the propagated state the
     outputs were computed from."""
@@ -118,6 +137,8 @@ def life_cycle(cfg, state: TrackerState, outputs):
     # Births into slots that are free after this frame's commits/extensions.
     free = ~(committed | extend)
     candidate = (scores[:M] > t.record_threshold) & tracking[:M]   # birth: score > 0.4 (PFTRACK.md §5)
+    if t.birth_suppression > 0:
+        candidate = candidate & ~suppressed_births(outputs, state, candidate, committed, extend, M, t.birth_suppression)
     birth_src, overflow = allocate_births(candidate, scores[:M], free)
     source = jnp.where(birth_src >= 0, birth_src, source)
     new_state = write_tracks(state, outputs, source, new_track=birth_src >= 0, extend=extend)

@@ -9,7 +9,10 @@ Per frame, with Q = [M fresh detection queries ; K track slots]:
   separately for every decoder layer;
 * the last decoder layer's match decides which fresh queries become tracks; the refined
   outputs are supervised with that same assignment; only matched queries propagate
-  (training has no false-positive or extended tracks).
+  (training has no false-positive or extended tracks);
+* pfjax option ``train.fp_tracks = n`` (not in the released code; MOTR's false-positive track
+  insertion): the n highest-scoring unmatched fresh queries are born too, holding no instance,
+  so the next frame supervises them as background and drops them; 0 = off.
 
 The track state is the tracker's own ``TrackerState``, written with
 ``pfjax.tracker.write_tracks`` and moved with ``pfjax.tracker.propagate`` (so training and
@@ -53,32 +56,43 @@ def assign(outputs, live, slot_gt, targets, *, num_queries: int, strategy: str =
     return jax.lax.stop_gradient(layer_index), jax.lax.stop_gradient(layer_index[-1])
 
 
-def track_sources(refined_index, scores, *, num_queries: int):
+def track_sources(refined_index, scores, *, num_queries: int, fp_tracks: int = 0):
     """Which query each slot takes after this frame: kept slots (instance present) their own
     query ``M + k``; fresh queries matched by the last layer are born into free slots (highest
-    score first, ``pfjax.tracker.allocate_births``); others -1.
-    -> (source [K] int32, new_track [K] bool, overflow [] bool)."""
+    score first, ``pfjax.tracker.allocate_births``), then (``fp_tracks``) the highest-scoring
+    unmatched fresh queries while slots remain; others -1.
+    -> (source [K] int32, new_track [K] bool, overflow [] bool: a matched query found no slot)."""
     from pfjax.tracker import allocate_births
 
     m = num_queries
     k = refined_index.shape[0] - m
     keep = refined_index[m:] >= 0
-    births, overflow = allocate_births(refined_index[:m] >= 0, jax.lax.stop_gradient(scores[:m]), ~keep)
+    matched = refined_index[:m] >= 0
+    s = jax.lax.stop_gradient(scores[:m])
+    candidate, priority = matched, s
+    if fp_tracks > 0:
+        _, top = jax.lax.top_k(jnp.where(matched, -jnp.inf, s), fp_tracks)
+        candidate = matched | jnp.zeros((m,), bool).at[top].set(True)
+        priority = jnp.where(matched, s + 2.0, s)                     # scores are in [0, 1]: matched first
+    births, _ = allocate_births(candidate, priority, ~keep)
     source = jnp.where(keep, m + jnp.arange(k, dtype=jnp.int32), births)
+    overflow = jnp.sum(matched) > jnp.sum(~keep)
     return source, births >= 0, overflow
 
 
 def slot_instances(source, refined_index, gt_ids):
-    """GT instance id each slot holds after this frame: source [K], refined_index [Q] -> [K]."""
-    col = refined_index[jnp.clip(source, 0)]
-    return jnp.where(source >= 0, gt_ids[jnp.clip(col, 0)], NO_GT).astype(jnp.int32)
+    """GT instance id each slot holds after this frame (NO_GT: empty or a false-positive
+    track): source [K], refined_index [Q] -> [K]."""
+    col = jnp.where(source >= 0, refined_index[jnp.clip(source, 0)], -1)
+    return jnp.where(col >= 0, gt_ids[jnp.clip(col, 0)], NO_GT).astype(jnp.int32)
 
 
 def next_state(cfg, state, outputs, refined_index, gt_ids):
     """-> (TrackerState with the matched queries written, slot_gt [K]); ``overflow`` sticky."""
     from pfjax.tracker import write_tracks
 
-    source, new_track, overflow = track_sources(refined_index, outputs.scores, num_queries=cfg.model.num_fresh)
+    source, new_track, overflow = track_sources(refined_index, outputs.scores, num_queries=cfg.model.num_fresh,
+                                                fp_tracks=cfg.train.fp_tracks)
     state = write_tracks(state, outputs, source, new_track=new_track)
     state = state.replace(overflow=state.overflow | overflow, frame_index=state.frame_index + 1)
     return state, slot_instances(source, refined_index, gt_ids)
