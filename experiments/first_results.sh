@@ -18,7 +18,7 @@ VAL=${VAL:-/work/worlds/val_s2}
 OUT=${OUT:-/work/results}
 V=v1.0-trainval
 F1_STEPS=${F1_STEPS:-1491}
-STAGES=${STAGES:-"f1 f3 eval tables variants"}
+STAGES=${STAGES:-"f1 f3 eval tables variants"}   # also: session9
 mkdir -p "$OUT"
 has() { [[ " $STAGES " == *" $1 "* ]]; }
 say() { echo "[first_results $(date +%H:%M:%S)] $*"; }
@@ -50,6 +50,20 @@ if has f3; then
   # f3 trains on the released code's targets (valid_flag=True: GT with >= 1 LiDAR/radar point), as the devkit scores.
   say "f3 -> $RUNS/f3_ps3"
   pfjax train --config "f3:$F3" --dataroot "$TRAIN" --version $V --workdir "$RUNS/f3_ps3" --init "$RUNS/f1_ps3/checkpoints/3000" --no-progress
+fi
+if has session9; then
+  # Session 9 (BENCHMARKS.md "Session 9"): f3 from f1_ps4 step 2348, plain and with false-positive track insertion,
+  # and where their precision goes (track_precision.py on record_threshold 0.3 tracks). Needs f1_ps4 checkpoint 2348
+  # (where session 9 stopped leg 7; from scratch: leg 7 with --steps 2348 first, checkpoints keep only the last few).
+  say "session 9 -> $RUNS/f3_ps4, $RUNS/f3_fp, $RUNS/f3_fp2"
+  pfjax train --config "f3:$F3" --dataroot "$TRAIN" --version $V --workdir "$RUNS/f3_ps4" --init "$RUNS/f1_ps4/checkpoints/2348" --no-progress
+  pfjax train --config "f3:$F3,fp_tracks=8" --dataroot "$TRAIN" --version $V --workdir "$RUNS/f3_fp" --init "$RUNS/f1_ps4/checkpoints/2348" --no-progress
+  pfjax train --config "f3:$F3,fp_tracks=8,warmup_steps=20" --dataroot "$TRAIN" --version $V --workdir "$RUNS/f3_fp2" --init "$RUNS/f3_fp" --no-progress
+  for r in f3_ps4 f3_fp f3_fp2; do
+    pfjax track --checkpoint "$RUNS/$r" --config ":record_threshold=0.3" --dataroot "$VAL" --version $V --split val --out "$OUT/${r}_t03.json"
+    python experiments/track_precision.py --results "$OUT/${r}_t03.json" --dataroot "$VAL" | tee "$OUT/${r}_track_precision.txt"
+  done
+  python experiments/birth_suppression.py --checkpoint "$RUNS/f3_ps4" --config ":record_threshold=0.3" --radii 0,1,2,4
 fi
 # tracker.record_threshold tuned on the training world's 4 val scenes (experiments/record_threshold.py), used by every later row.
 tuned() { python -c "import json; print(json.load(open('experiments/results/record_threshold.json'))['meta']['chosen'])"; }

@@ -123,6 +123,8 @@ def test_configs_registry_and_overrides():
         get_config("nope")
     with pytest.raises(KeyError):
         get_config("tiny:no_such_field=1")
+    with pytest.raises(ValueError, match="stride=8"):          # the backbones end at stride 16
+        get_config("tiny:stride=8")
     with pytest.raises(ValueError, match="max_age='abc'"):      # not a silent string
         get_config("tiny:max_age=abc")
     assert get_config("tiny:matcher=greedy").train.matcher == "greedy"

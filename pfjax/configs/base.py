@@ -92,6 +92,10 @@ class ModelConfig(_Replace):
     point_sampling_layers: bool = False   # ... and again after every decoder layer, under its boxes (DETR3D)
     backbone: BackboneConfig = BackboneConfig()
 
+    def __post_init__(self):
+        if self.stride != 16:   # every backbone here ends at C4 / stride 16; another value would misplace the PE grid
+            raise ValueError(f"config field stride={self.stride!r}: the backbones output stride-16 maps only")
+
     @property
     def num_fresh(self) -> int:
         """Fresh detection queries per frame: M learned + P image queries."""
