@@ -13,7 +13,7 @@ the best AMOTA (ties: the released 0), and reports it and 0 on the eval split (/
 
 Writes experiments/results/birth_suppression.{json,md}.
 
-Result (2026-12-14, 2-vCPU Xeon box, 9 min), f3_ps4 (f3 150 steps from f1_ps4 step 2348), the command
+Result (2026-12-14, 2-vCPU Xeon box, 2.5 min of evaluation), f3_ps4 (f3 150 steps from f1_ps4 step 2348), the command
 above with ``--radii 0,1,2,4``: AMOTA 0.000 at every radius on the tuning split (boxes 12015 / 11151 /
 9704 / 6286, IDS 185 / 177 / 169 / 105), so the tie goes to the released 0: the option removes
 duplicates (39% -> 18% of the boxes at 2 m, experiments/track_precision.py) but the tracks that remain

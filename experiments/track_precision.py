@@ -93,12 +93,13 @@ def main(argv=None):
     from pfjax.eval.validate import read_results
 
     data = read_results(args.results)
-    r = evaluate_detection(args.dataroot, args.version, args.split, as_detections(data), source=args.results)
+    tables = Tables(args.dataroot, args.version)                 # read once: detection scoring and track fates
+    r = evaluate_detection(args.dataroot, args.version, args.split, as_detections(data), tables=tables,
+                           source=args.results)
     print(f"{args.results}: {sum(len(b) for b in data['results'].values())} boxes, "
           f"{duplicate_share(data['results'], args.radius):.3f} duplicates (within {args.radius:g} m)")
     print("AP as detections: " + ", ".join(f"{k} {v:.3f}" for k, v in r["mean_dist_aps"].items() if v > 0))
     print(precision_report(r))
-    tables = Tables(args.dataroot, args.version)
     gt = tables.filter_boxes(tables.load_gt(list(data["results"]), "tracking"), TRACKING["class_range"])
     f = track_fates(data["results"], gt, tables.samples, args.min_score)
     print(f"tracks (boxes with score >= {args.min_score:g}): {f['tracks']}, {f.get('born_on_object', 0)} born within 2 m "
