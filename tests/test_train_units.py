@@ -285,3 +285,34 @@ def test_init_from_a_checkpoint_with_other_modules_reads_the_common_arrays(tmp_p
     assert set(got) == set(want_small) and "unused" in lines[-1]
     for k, v in got.items():
         np.testing.assert_array_equal(v, want_full[k])
+
+
+def test_init_from_a_shipped_model_dir_equals_its_params(tmp_path):
+    """``--init pfjax/assets/model``-style source (params.msgpack + config.json): the same arrays
+    as the exported params, and a sub-tree read with fill like an orbax checkpoint."""
+    import jax
+    import numpy as np
+    from flax.traverse_util import flatten_dict
+
+    from pfjax import models
+    from pfjax.configs import get_config, override
+    from pfjax.models.export import save_model
+    from pfjax.train.checkpoint import load_params
+
+    full, small = get_config("tiny"), override(get_config("tiny"), prediction=False)
+    shapes = jax.eval_shape(lambda r: models.init(r, full), jax.random.PRNGKey(0))
+    rng = np.random.default_rng(3)
+    p_full = jax.tree.map(lambda a: rng.standard_normal(a.shape).astype(a.dtype), shapes)
+    save_model(p_full, "tiny", tmp_path / "model")
+    got = flatten_dict(load_params(tmp_path / "model", shapes))
+    want = flatten_dict(p_full)
+    assert set(got) == set(want)
+    for k, v in want.items():
+        np.testing.assert_array_equal(got[k], v)
+        assert got[k].dtype == v.dtype
+    p_small = jax.eval_shape(lambda r: models.init(r, small), jax.random.PRNGKey(0))
+    fill = jax.tree.map(lambda a: np.zeros(a.shape, a.dtype), p_small)
+    got = flatten_dict(load_params(tmp_path / "model", p_small, fill=fill, log=lambda s: None))
+    assert set(got) == set(flatten_dict(p_small)) and not any(k[0] == "motion_head" for k in got)
+    for k, v in got.items():
+        np.testing.assert_array_equal(v, want[k])

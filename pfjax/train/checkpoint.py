@@ -44,6 +44,10 @@ class Checkpoints:
             self.directory, item_names=("params", "train", "meta"),
             options=ocp.CheckpointManagerOptions(max_to_keep=keep, create=True, enable_async_checkpointing=False,
                                                  cleanup_tmp_directories=True))
+        # orbax cleans old temporaries in a background thread that close() does not join; a run
+        # that exits at once (a bad --init) then races interpreter shutdown and prints a traceback.
+        # Wait for it here (private in orbax 0.11; absent elsewhere: nothing to wait for).
+        getattr(self.manager, "_maybe_await_cleanup_tmp_directory", lambda: None)()
 
     def latest_step(self):
         return self.manager.latest_step()
@@ -92,16 +96,22 @@ def _params_dir(path: Path) -> Path:
     raise DatasetError("--init: no checkpoint found", file=str(path))
 
 
-def load_params(path, abstract_params, *, fill=None, log=None):
-    """Params of another run (e.g. the f1 detector for f3) -> pytree like ``abstract_params``.
+def _stored_params(path):
+    """--init source -> (its leaves' shapes by key path, a function reading it as a nested dict).
+    The source is an orbax run (workdir, checkpoints directory or step) or a shipped model
+    directory (``params.msgpack`` + ``config.json``, e.g. ``pfjax/assets/model``)."""
+    from flax import serialization
 
-    Without ``fill`` the checkpoint must hold exactly this tree. With ``fill`` (freshly initialised
-    params of this model, or a function returning them, called only when the trees differ) it may hold a sub- or super-set: arrays both have are read, arrays only this
-    model has come from ``fill`` (e.g. a head the f1 run did not have), arrays only the checkpoint has
-    are left out (e.g. a module this variant switches off); ``log`` gets one line saying which.
-    A shape that differs raises DatasetError (one line) either way."""
-    from flax.traverse_util import flatten_dict, unflatten_dict
+    from pfjax.models.export import PARAMS_FILE, is_model_dir
 
+    if is_model_dir(path):
+        f = Path(path) / PARAMS_FILE
+        try:
+            raw = serialization.msgpack_restore(f.read_bytes())
+        except Exception as e:  # noqa: BLE001 - msgpack raises several types for a corrupt file
+            raise DatasetError(f"--init: unreadable model params ({type(e).__name__})", file=str(f)) from None
+        shapes = {jax.tree_util.keystr(k): tuple(np.shape(v)) for k, v in jax.tree_util.tree_leaves_with_path(raw)}
+        return shapes, lambda: raw, f
     pdir = _params_dir(path)
     try:
         meta = ocp.StandardCheckpointer().metadata(pdir)
@@ -109,22 +119,35 @@ def load_params(path, abstract_params, *, fill=None, log=None):
         meta = getattr(meta, "tree", meta)
     except Exception as e:  # noqa: BLE001 - orbax raises many types for a non-checkpoint
         raise DatasetError(f"--init: unreadable checkpoint ({type(e).__name__})", file=str(pdir)) from None
+    shapes = {jax.tree_util.keystr(k): tuple(getattr(v, "shape", ()) or ()) for k, v in
+              jax.tree_util.tree_leaves_with_path(meta)}
+    return shapes, lambda: ocp.StandardCheckpointer().restore(pdir), pdir
+
+
+def load_params(path, abstract_params, *, fill=None, log=None):
+    """Params of another run (e.g. the f1 detector for f3, or a shipped model) -> pytree like
+    ``abstract_params``.
+
+    Without ``fill`` the source must hold exactly this tree. With ``fill`` (freshly initialised
+    params of this model, or a function returning them, called only when the trees differ) it may
+    hold a sub- or super-set: arrays both have are read, arrays only this model has come from
+    ``fill`` (e.g. a head the f1 run did not have), arrays only the source has are left out (e.g. a
+    module this variant switches off); ``log`` gets one line saying which.
+    A shape that differs raises DatasetError (one line) either way."""
+    from flax.traverse_util import flatten_dict, unflatten_dict
+
+    got, read, where = _stored_params(path)
     want = {jax.tree_util.keystr(k): tuple(v.shape) for k, v in jax.tree_util.tree_leaves_with_path(abstract_params)}
-    got = {jax.tree_util.keystr(k): tuple(getattr(v, "shape", ()) or ()) for k, v in
-           jax.tree_util.tree_leaves_with_path(meta)}
     what = tree_mismatch(want, got)
-    if what is None:
-        restored = ocp.StandardCheckpointer().restore(pdir, abstract_params)
-        return jax.tree.map(lambda x: np.asarray(x), restored)
     common = want.keys() & got.keys()
-    if fill is None or any(want[k] != got[k] for k in common) or not common:
-        raise DatasetError(f"--init: checkpoint incompatible with this model config ({what})", file=str(pdir))
-    stored = flatten_dict(ocp.StandardCheckpointer().restore(pdir))
-    fresh = flatten_dict(jax.device_get(fill() if callable(fill) else fill))
-    out = {k: np.asarray(stored[k] if k in stored else v) for k, v in fresh.items()}
-    new, unused = sorted(want.keys() - got.keys()), sorted(got.keys() - want.keys())
-    if log is not None:
-        log(f"pfjax train: --init {pdir}: {len(common)} arrays read"
+    if what is not None and (fill is None or any(want[k] != got[k] for k in common) or not common):
+        raise DatasetError(f"--init: checkpoint incompatible with this model config ({what})", file=str(where))
+    stored = flatten_dict(read())
+    base = flatten_dict(abstract_params if what is None else jax.device_get(fill() if callable(fill) else fill))
+    out = {k: np.asarray(stored[k] if k in stored else v, dtype=v.dtype) for k, v in base.items()}
+    if what is not None and log is not None:
+        new, unused = sorted(want.keys() - got.keys()), sorted(got.keys() - want.keys())
+        log(f"pfjax train: --init {where}: {len(common)} arrays read"
             + (f", {len(new)} freshly initialised (e.g. {new[0]})" if new else "")
             + (f", {len(unused)} of the checkpoint unused (e.g. {unused[0]})" if unused else ""))
     return unflatten_dict(out)

@@ -48,7 +48,7 @@ def add_arguments(parser):
     parser.add_argument("--version", default="v1.0-trainval", help="table version directory (default v1.0-trainval)")
     parser.add_argument("--workdir", required=True, help="run directory: config.json, metrics.jsonl, checkpoints/")
     parser.add_argument("--steps", type=int, default=None, help="stop at this global step (default: config's total_steps)")
-    parser.add_argument("--init", default=None, help="initialise params from this checkpoint (a workdir, its checkpoints/ or a step dir)")
+    parser.add_argument("--init", default=None, help="initialise params from this checkpoint (a workdir, its checkpoints/ or a step dir) or a shipped model dir (params.msgpack + config.json, e.g. pfjax/assets/model)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
