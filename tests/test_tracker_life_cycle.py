@@ -287,3 +287,20 @@ def test_birth_suppression_skips_fresh_queries_near_a_living_track_or_a_better_c
     state1, _, aux = run_frame(on, state, make_outputs(on, **frame1))
     assert int(aux["births"]) == 2 and int(aux["extended"]) == 1      # 20 m and 7 m (1.8 m from 5.2) are born
     assert sorted(np.round(np.asarray(state1.box)[np.asarray(state1.live), 0], 3)) == [5.2, 5.3, 7.0, 12.0, 20.0]
+
+
+def test_extended_score_last_keeps_the_last_confident_score_until_the_next_commit():
+    cfg = tiny_cfg(extended_score="last")
+    state = tracker.init_state(cfg)
+    state, _, _ = run_frame(cfg, state, make_outputs(cfg, dets=[(1, 0.9, (5.0, 5.0, 0.0), (1.0, 0.0))]))
+    slot = int(np.flatnonzero(np.asarray(state.live))[0])
+    state, _, _ = run_frame(cfg, state, make_outputs(cfg, tracks=[(slot, 0.7, (6.0, 5.0, 0.0), (1.0, 0.0))]))
+    for p in (0.3, 0.1):   # extended twice: emitted with 0.7, not its own 0.3 / 0.1
+        state, outs, _ = run_frame(cfg, state, make_outputs(cfg, tracks=[(slot, p, (0.0, 0.0, 0.0), (0.0, 0.0))]))
+        rows = valid_rows(outs)
+        assert bool(state.extended[slot]) and rows["ids"].tolist() == [0]
+        assert rows["scores"][0] == pytest.approx(0.7)
+    state, outs, _ = run_frame(cfg, state, make_outputs(cfg, tracks=[(slot, 0.6, (8.0, 5.0, 0.0), (1.0, 0.0))]))
+    assert not bool(state.extended[slot]) and valid_rows(outs)["scores"][0] == pytest.approx(0.6)
+    with pytest.raises(ValueError, match="extended_score"):
+        tiny_cfg(extended_score="mean")

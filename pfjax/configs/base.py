@@ -110,6 +110,10 @@ class TrackerConfig(_Replace):
     max_age: int = 7                   # consecutive misses until death (< fut_len)
     emit_extended: bool = True         # output extended (low-score) tracks too
     output_threshold: float = 0.2      # min score of an emitted box
+    extended_score: str = "current"    # score an extended track carries (and is emitted with): "current" =
+                                       # its own query's score this frame (released), "last" = its last
+                                       # confident frame's (pfjax option: the protocol ranks a track by
+                                       # the mean score of its boxes; measured: experiments/output_policy.py)
     max_outputs: int = 150             # K_out boxes per frame
     output_range: float = 61.2         # |cx|, |cy| limit of emitted boxes, metres
     class_filter: bool = True          # only the 7 tracking classes live and are emitted
@@ -121,6 +125,10 @@ class TrackerConfig(_Replace):
                                        # (0 = off, the released behaviour; measured: experiments/birth_suppression.py)
     drop_outside: bool = True          # a track whose propagated ref point leaves pc_range (x, y) dies
                                        # (pfjax: PETR clips such refs; the slot would leak otherwise)
+
+    def __post_init__(self):
+        if self.extended_score not in ("current", "last"):
+            raise ValueError(f"config field extended_score={self.extended_score!r}: use 'current' or 'last'")
 
 
 @dataclasses.dataclass(frozen=True)

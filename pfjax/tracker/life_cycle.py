@@ -144,6 +144,7 @@ def life_cycle(cfg, state: TrackerState, outputs):
     new_state = write_tracks(state, outputs, source, new_track=birth_src >= 0, extend=extend)
     # Without extension the low-score tracks still count misses.
     new_state = new_state.replace(
+        score=jnp.where(extend, state.score, new_state.score) if t.extended_score == "last" else new_state.score,
         misses=jnp.where(commit_low, misses, new_state.misses),
         overflow=state.overflow | overflow)
     removed = (confident | (keep_low & ~extend)) & ~tracking_trk   # non-tracking class
