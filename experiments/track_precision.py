@@ -4,8 +4,8 @@ there) and the share of duplicate boxes, inference-free (reads the JSON only).
 
     python experiments/track_precision.py --results R.json --dataroot /work/worlds/val_s2 [--split val]
 
-Each box is scored with its ``tracking_score`` by ``pfjax.eval.detection`` (the devkit's detection
-protocol); a box is a duplicate when a higher-scoring box of its class lies within ``--radius`` m
+Each box is scored with its ``tracking_score`` (``--score mean``: its track's mean score, the
+ranking the tracking protocol uses) by ``pfjax.eval.detection`` (the devkit's detection protocol); a box is a duplicate when a higher-scoring box of its class lies within ``--radius`` m
 (xy) in the same sample. Track fates: per track, whether its first box (score >= --min-score) was
 within 2 m of a same-class GT (the tracking protocol's class ranges, GT with points), and how many
 of its boxes are. Compare with ``detection_f1.py`` on the model's own single-frame detections.
@@ -70,9 +70,24 @@ def track_fates(results: dict, gt: dict, samples: dict, min_score: float = 0.0, 
     return dict(out)
 
 
-def as_detections(data: dict) -> dict:
-    """A tracking submission -> a detection submission of the same boxes (score = tracking_score)."""
-    res = {t: [dict(b, detection_name=b["tracking_name"], detection_score=b["tracking_score"], attribute_name="")
+def track_mean_scores(results: dict, samples: dict) -> dict:
+    """(scene token, tracking_id) -> mean tracking_score of the track's boxes: the score the tracking
+    protocol (devkit and pfjax.eval) gives every box of a track before it picks thresholds."""
+    scores = collections.defaultdict(list)
+    for tok, boxes in results.items():
+        for b in boxes:
+            scores[(samples[tok]["scene_token"], b["tracking_id"])].append(b["tracking_score"])
+    return {k: float(np.mean(v)) for k, v in scores.items()}
+
+
+def as_detections(data: dict, samples: dict | None = None) -> dict:
+    """A tracking submission -> a detection submission of the same boxes (score = tracking_score,
+    or with ``samples`` the track's mean tracking_score, as the tracking protocol ranks)."""
+    mean = track_mean_scores(data["results"], samples) if samples is not None else None
+
+    def score(tok, b):
+        return mean[(samples[tok]["scene_token"], b["tracking_id"])] if mean is not None else b["tracking_score"]
+    res = {t: [dict(b, detection_name=b["tracking_name"], detection_score=score(t, b), attribute_name="")
                for b in boxes] for t, boxes in data["results"].items()}
     return dict(meta=data.get("meta", {}), results=res)
 
@@ -85,6 +100,9 @@ def main(argv=None):
     p.add_argument("--split", default="val")
     p.add_argument("--radius", type=float, default=1.5, help="duplicate radius, metres")
     p.add_argument("--min-score", type=float, default=0.3, help="boxes the track fates count (tracking_score >=)")
+    p.add_argument("--score", choices=("box", "mean"), default="box",
+                   help="rank boxes by their own tracking_score (box) or by their track's mean score, as the "
+                   "tracking protocol does (mean)")
     args = p.parse_args(argv)
 
     from pfjax.eval.detection import evaluate_detection
@@ -94,11 +112,12 @@ def main(argv=None):
 
     data = read_results(args.results)
     tables = Tables(args.dataroot, args.version)                 # read once: detection scoring and track fates
-    r = evaluate_detection(args.dataroot, args.version, args.split, as_detections(data), tables=tables,
+    r = evaluate_detection(args.dataroot, args.version, args.split,
+                           as_detections(data, tables.samples if args.score == "mean" else None), tables=tables,
                            source=args.results)
     print(f"{args.results}: {sum(len(b) for b in data['results'].values())} boxes, "
           f"{duplicate_share(data['results'], args.radius):.3f} duplicates (within {args.radius:g} m)")
-    print("AP as detections: " + ", ".join(f"{k} {v:.3f}" for k, v in r["mean_dist_aps"].items() if v > 0))
+    print(f"AP as detections (score: {args.score}): " + ", ".join(f"{k} {v:.3f}" for k, v in r["mean_dist_aps"].items() if v > 0))
     print(precision_report(r))
     gt = tables.filter_boxes(tables.load_gt(list(data["results"]), "tracking"), TRACKING["class_range"])
     f = track_fates(data["results"], gt, tables.samples, args.min_score)

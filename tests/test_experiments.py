@@ -228,3 +228,18 @@ def test_track_fates_split_boxes_by_whether_the_track_was_born_on_an_object():
     f = track_precision.track_fates(results, gt, samples, min_score=0.3)
     assert f["tracks"] == 4 and f["born_on_object"] == 2
     assert f[("on object", "true")] == 2 and f[("on object", "false")] == 1 and f[("false", "false")] == 3
+
+
+def test_track_precision_mean_mode_scores_each_box_with_its_tracks_mean():
+    import track_precision
+
+    samples = {"s0": dict(scene_token="A"), "s1": dict(scene_token="A"), "s2": dict(scene_token="B")}
+
+    def box(tid, score):
+        return dict(translation=[0.0, 0.0, 0.0], tracking_score=score, tracking_name="car", tracking_id=tid)
+
+    results = {"s0": [box("1", 0.9), box("2", 0.3)], "s1": [box("1", 0.3)], "s2": [box("1", 0.5)]}
+    assert track_precision.track_mean_scores(results, samples) == pytest.approx(
+        {("A", "1"): 0.6, ("A", "2"): 0.3, ("B", "1"): 0.5})
+    det = track_precision.as_detections(dict(meta={}, results=results), samples)["results"]
+    assert [b["detection_score"] for b in det["s0"] + det["s1"] + det["s2"]] == pytest.approx([0.6, 0.3, 0.6, 0.5])
