@@ -1,7 +1,8 @@
 """pfjax eval == the official nuScenes devkit (1.2.0 + motmetrics 1.4.0), submission by submission.
 
 All devkit evaluations run in ONE devkit process (module fixture); each test compares one
-submission: every float to 1e-6, every count exactly, NaN where the devkit has NaN.
+submission: every float to 1e-6 (MOTP / AMOTP: 1e-5, see DISTANCE_MEANS), every count exactly, NaN where
+the devkit has NaN.
 Worlds: a generated one (``pfjax.world.generate``, 2 val scenes) and the hand-made one of
 ``test_eval_helpers`` (bicycle rack, train scene beside val, objects beyond range).
 """
@@ -80,12 +81,19 @@ def evaluated(tmp_path_factory):
     return out
 
 
-def _same(a, b, exact: bool) -> bool:
+# The devkit's distances are sqrt(|x|^2 - 2 x.y + |y|^2) with a BLAS x.y (sklearn); pfjax does the
+# same NumPy operations, but whether the kernel fuses multiply-adds depends on the CPU and the NumPy
+# build, and for boxes on their GT far from the origin that rounding noise is the whole distance
+# (hand world: MOTP ~1.7e-3 m of noise, 1.7e-6 apart on the AMD EPYC box). Distance means get 1e-5.
+DISTANCE_MEANS = {"motp", "amotp"}
+
+
+def _same(a, b, exact: bool, tol: float = 1e-6) -> bool:
     a = float("nan") if a is None else a
     b = float("nan") if b is None else b
     if math.isnan(a) or math.isnan(b):
         return math.isnan(a) and math.isnan(b)
-    return a == b if exact else abs(a - b) <= 1e-6
+    return a == b if exact else abs(a - b) <= tol
 
 
 def _compare(ours: dict, theirs: dict, path=""):
@@ -99,7 +107,7 @@ def _compare(ours: dict, theirs: dict, path=""):
             bad += _compare(ours[k], v, f"{path}{k}.")
         else:
             metric = path.split(".")[1] if path.startswith("label_metrics.") else k
-            if not _same(ours[k], v, exact=metric in COUNTS):
+            if not _same(ours[k], v, exact=metric in COUNTS, tol=1e-5 if metric in DISTANCE_MEANS else 1e-6):
                 bad.append(f"{path}{k}: pfjax {ours[k]!r} devkit {v!r}")
     return bad
 

@@ -12,8 +12,11 @@ in NumPy/SciPy, keeping only the state its counted events depend on:
   3. unassigned objects are MISSes, unassigned hypotheses FPs.
 
 A frame is counted only when it has a GT or a prediction of the class (above threshold).
-Distances are the devkit's ``sklearn.euclidean_distances`` (``|x|^2 - 2 x.y + |y|^2``, no FMA),
-so they agree bit for bit; its rounding noise (~1e-5 m at 1 km from the origin) is kept.
+Distances are the devkit's ``sklearn.euclidean_distances`` (``|x|^2 - 2 x.y + |y|^2``) computed
+with the same NumPy operations (``einsum`` row norms, a BLAS ``x @ y.T``), so its rounding noise
+(~1e-5 m at 1 km from the origin) is kept; they agree bit for bit where both NumPy builds' BLAS
+pick the same kernel (whether it fuses multiply-adds depends on the CPU: on the AMD EPYC box an
+element-wise no-FMA replica differed in 8% of the distances, by up to 3e-5 m).
 """
 from __future__ import annotations
 
@@ -25,9 +28,9 @@ MISS, MATCH, SWITCH = 0, 1, 2
 
 def pairwise_distances(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """[n, 2], [m, 2] -> [n, m] xy distances exactly as ``sklearn.metrics.pairwise.euclidean_distances``."""
-    xx = (x[:, 0] * x[:, 0] + x[:, 1] * x[:, 1])[:, None]
-    yy = (y[:, 0] * y[:, 0] + y[:, 1] * y[:, 1])[None, :]
-    d = -2 * (x[:, 0:1] * y[None, :, 0] + x[:, 1:2] * y[None, :, 1])
+    xx = np.einsum("ij,ij->i", x, x)[:, None]          # sklearn row_norms(X, squared=True)
+    yy = np.einsum("ij,ij->i", y, y)[None, :]
+    d = -2 * (x @ y.T)                                  # sklearn safe_sparse_dot(X, Y.T)
     d += xx
     d += yy
     np.maximum(d, 0, out=d)
