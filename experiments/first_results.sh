@@ -18,7 +18,7 @@ VAL=${VAL:-/work/worlds/val_s2}
 OUT=${OUT:-/work/results}
 V=v1.0-trainval
 F1_STEPS=${F1_STEPS:-1491}
-STAGES=${STAGES:-"f1 f3 eval tables variants"}   # also: session9
+STAGES=${STAGES:-"f1 f3 eval tables variants"}   # also: session9, session10
 mkdir -p "$OUT"
 has() { [[ " $STAGES " == *" $1 "* ]]; }
 say() { echo "[first_results $(date +%H:%M:%S)] $*"; }
@@ -64,6 +64,25 @@ if has session9; then
     python experiments/track_precision.py --results "$OUT/${r}_t03.json" --dataroot "$VAL" | tee "$OUT/${r}_track_precision.txt"
   done
   python experiments/birth_suppression.py --checkpoint "$RUNS/f3_ps4" --config ":record_threshold=0.3" --radii 0,1,2,4
+fi
+if has session10; then
+  # Session 10 (BENCHMARKS.md "Session 10"): the chain restarted from the shipped model (the earlier run
+  # directories were gone): f1 1200 steps, then f3 450 steps at lr 5e-5 with false-positive tracks.
+  say "session 10 -> $RUNS/f1_sh, $RUNS/f3_sh"
+  pfjax train --config "f1:$F3,total_steps=1200,warmup_steps=20" --dataroot "$TRAIN" --version $V --workdir "$RUNS/f1_sh" --init pfjax/assets/model --no-progress
+  python experiments/detection_f1.py --checkpoint "$RUNS/f1_sh/checkpoints/1200" --dataroot "$VAL" --split val | tee "$OUT/f1_sh_detection.txt"
+  pfjax train --config "f3:$F3,fp_tracks=8,lr=5e-5,total_steps=450,warmup_steps=20,keep_checkpoints=20" --dataroot "$TRAIN" --version $V --workdir "$RUNS/f3_sh" --init "$RUNS/f1_sh" --no-progress
+  for step in 150 450; do
+    for bs in 0.0 2.0; do
+      r="f3_sh${step}_bs$bs"
+      pfjax track --checkpoint "$RUNS/f3_sh/checkpoints/$step" --config ":record_threshold=0.3,birth_suppression=$bs" --dataroot "$VAL" --version $V --split val --out "$OUT/$r.json"
+      pfjax eval --dataroot "$VAL" --version $V --split val --results "$OUT/$r.json" | tee "$OUT/${r}_eval.txt"
+      for score in box mean; do
+        python experiments/track_precision.py --results "$OUT/$r.json" --dataroot "$VAL" --score $score | tee "$OUT/${r}_precision_$score.txt"
+      done
+    done
+  done
+  python experiments/output_policy.py --checkpoint "$RUNS/f3_sh/checkpoints/450" --config ":record_threshold=0.3" --dataroot "$VAL"
 fi
 # tracker.record_threshold tuned on the training world's 4 val scenes (experiments/record_threshold.py), used by every later row.
 tuned() { python -c "import json; print(json.load(open('experiments/results/record_threshold.json'))['meta']['chosen'])"; }
