@@ -16,24 +16,25 @@ score >= record_threshold (0.4), so output_threshold 0.2 / 0.3 / 0.4 give the sa
 
 Writes experiments/results/output_policy.{json,md} (the best AMOTA is named under the table).
 
-Result, 2026-12-13, 2-vCPU Intel Xeon CPU box (shared with a training run), 5.5 min wall: the stage-f1
-DETECTOR at step 1389 (/work/runs/f1_q150 step 1389, the first recipe: 150 queries, no auxiliary head) with record_threshold lowered to 0.3
-(its scores never reach 0.4, see extension_sweep.py), so here the emit_extended=False rows are
-equal for output_threshold <= 0.3 and the 0.4 rows are empty:
+Result, 2026-12-17, AMD EPYC 2-vCPU CPU box, alone, 14 min wall: f3_sh step 450 (BENCHMARKS.md
+"Session 10": f3 450 steps, fp_tracks=8, lr 5e-5, from f1_sh) at record_threshold 0.3:
 
-    nice -n 19 python experiments/output_policy.py --checkpoint /work/runs/f1_q150/checkpoints/1389 --config "f1:aux_2d=False,num_queries=150,multiview_pe=False,record_threshold=0.3"
+    python experiments/output_policy.py --checkpoint /work/runs/f3_sh/checkpoints/450 --config ":record_threshold=0.3" --dataroot /work/worlds/val_s2
 
-| emit_extended | output_threshold | AMOTA | AMOTP | RECALL | MOTA | IDS | boxes |
-|---|---|---|---|---|---|---|---|
-| True | 0.200 | 0.000 | 1.990 | 0.029 | 0.000 | 139 | 18029 |
-| True | 0.300 | 0.000 | 2.000 | 0.000 | 0.000 | 0 | 5334 |
-| True | 0.400 | 0.000 | 2.000 | 0.000 | 0.000 | 0 | 0 |
-| False | 0.200 | 0.000 | 2.000 | 0.000 | 0.000 | 0 | 5334 |
-| False | 0.300 | 0.000 | 2.000 | 0.000 | 0.000 | 0 | 5334 |
-| False | 0.400 | 0.000 | 2.000 | 0.000 | 0.000 | 0 | 0 |
+| emit_extended | output_threshold | extended_score | AMOTA | AMOTP | RECALL | MOTA | IDS | boxes |
+|---|---|---|---|---|---|---|---|---|
+| True | 0.200 | current | 0.000 | 1.967 | 0.056 | 0.000 | 271 | 21806 |
+| True | 0.300 | current | 0.000 | 1.970 | 0.054 | 0.000 | 245 | 21028 |
+| True | 0.400 | current | 0.000 | 1.976 | 0.045 | 0.000 | 228 | 15275 |
+| False | 0.200 | current | 0.000 | 1.970 | 0.054 | 0.000 | 245 | 21028 |
+| False | 0.300 | current | 0.000 | 1.970 | 0.054 | 0.000 | 245 | 21028 |
+| False | 0.400 | current | 0.000 | 1.976 | 0.045 | 0.000 | 228 | 15275 |
+| True | 0.200 | last | 0.000 | 1.967 | 0.056 | 0.000 | 271 | 21813 |
+| True | 0.400 | last | 0.000 | 1.976 | 0.045 | 0.000 | 228 | 15310 |
 
-No winner: AMOTA is 0 in every row (f1 is a detector, not a tracker). Answer the §5 question with
-the rerun on /work/runs/f3_q500.
+No winner: AMOTA is 0 in every row. Only 778 of the 21806 boxes (3.6%) are extended ones
+(emit_extended=False removes just those), so here the output policy cannot be what keeps AMOTA
+at 0. (2026-12-13, the f1 detector f1_q150 step 1389: also 0 in every row.)
 """
 import sys
 from pathlib import Path
