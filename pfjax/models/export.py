@@ -95,10 +95,25 @@ def read_model_info(path) -> dict:
     return meta
 
 
-def _shapes(tree) -> dict:
+def param_shapes(tree) -> dict:
     import jax
 
     return {jax.tree_util.keystr(k): tuple(np.shape(v)) for k, v in jax.tree_util.tree_leaves_with_path(tree)}
+
+
+def read_params_tree(path) -> dict:
+    """``path/params.msgpack`` -> its nested dict of NumPy arrays, as stored (one-line DatasetError
+    naming the file when it is missing or not a msgpack params tree)."""
+    from flax import serialization
+
+    f = Path(path) / PARAMS_FILE
+    try:
+        return serialization.msgpack_restore(f.read_bytes())
+    except OSError as e:
+        raise DatasetError(f"cannot read shipped model params: {e.strerror}", file=str(f)) from None
+    except Exception as e:  # noqa: BLE001 - msgpack raises several types for a corrupt file
+        raise DatasetError(f"shipped model params are not a msgpack params tree ({type(e).__name__})",
+                           file=str(f)) from None
 
 
 def load_model_dir(path, abstract_params):
@@ -109,15 +124,9 @@ def load_model_dir(path, abstract_params):
     from flax import serialization
 
     f = Path(path) / PARAMS_FILE
-    try:
-        raw = serialization.msgpack_restore(f.read_bytes())
-    except OSError as e:
-        raise DatasetError(f"cannot read shipped model params: {e.strerror}", file=str(f)) from None
-    except Exception as e:  # noqa: BLE001 - msgpack raises several types for a corrupt file
-        raise DatasetError(f"shipped model params are not a msgpack params tree ({type(e).__name__})",
-                           file=str(f)) from None
+    raw = read_params_tree(path)
     want_tree = serialization.to_state_dict(abstract_params)
-    want, got = _shapes(want_tree), _shapes(raw)
+    want, got = param_shapes(want_tree), param_shapes(raw)
     what = tree_mismatch(want, got)
     if what:
         raise DatasetError(f"shipped model incompatible with this model config ({what})", file=str(f))

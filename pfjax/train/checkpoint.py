@@ -100,18 +100,11 @@ def _stored_params(path):
     """--init source -> (its leaves' shapes by key path, a function reading it as a nested dict).
     The source is an orbax run (workdir, checkpoints directory or step) or a shipped model
     directory (``params.msgpack`` + ``config.json``, e.g. ``pfjax/assets/model``)."""
-    from flax import serialization
-
-    from pfjax.models.export import PARAMS_FILE, is_model_dir
+    from pfjax.models.export import PARAMS_FILE, is_model_dir, param_shapes, read_params_tree
 
     if is_model_dir(path):
-        f = Path(path) / PARAMS_FILE
-        try:
-            raw = serialization.msgpack_restore(f.read_bytes())
-        except Exception as e:  # noqa: BLE001 - msgpack raises several types for a corrupt file
-            raise DatasetError(f"--init: unreadable model params ({type(e).__name__})", file=str(f)) from None
-        shapes = {jax.tree_util.keystr(k): tuple(np.shape(v)) for k, v in jax.tree_util.tree_leaves_with_path(raw)}
-        return shapes, lambda: raw, f
+        raw = read_params_tree(path)
+        return param_shapes(raw), lambda: raw, Path(path) / PARAMS_FILE
     pdir = _params_dir(path)
     try:
         meta = ocp.StandardCheckpointer().metadata(pdir)

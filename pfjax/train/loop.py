@@ -83,21 +83,17 @@ def train(cfg, *, workdir, dataroot=None, version=None, steps=None, init=None, s
     ckpts = checkpoint.Checkpoints(workdir / "checkpoints", keep=t.keep_checkpoints)
     meta = dict(config_name=config_name or cfg.name)
     start = ckpts.latest_step()
-    try:  # a bad --init or checkpoint raises here: close the manager (its cleanup thread) first
-        if start is not None:
-            state = ckpts.restore(abstract)
-            log(f"pfjax train: resuming from step {start}")
+    if start is not None:
+        state = ckpts.restore(abstract)
+        log(f"pfjax train: resuming from step {start}")
+    else:
+        if init:
+            fresh = lambda: jax.jit(lambda r: S.init_train_state(cfg, r, tx).params)(rng)  # noqa: E731
+            params = checkpoint.load_params(init, abstract.params, fill=fresh, log=log)
+            state = jax.jit(lambda r, p: S.init_train_state(cfg, r, tx, params=p))(rng, params)
         else:
-            if init:
-                fresh = lambda: jax.jit(lambda r: S.init_train_state(cfg, r, tx).params)(rng)  # noqa: E731
-                params = checkpoint.load_params(init, abstract.params, fill=fresh, log=log)
-                state = jax.jit(lambda r, p: S.init_train_state(cfg, r, tx, params=p))(rng, params)
-            else:
-                state = jax.jit(lambda r: S.init_train_state(cfg, r, tx))(rng)
-            start = 0
-    except BaseException:
-        ckpts.close()
-        raise
+            state = jax.jit(lambda r: S.init_train_state(cfg, r, tx))(rng)
+        start = 0
     state = S.put_replicated(jax.device_get(state), mesh)
     step_fn = S.make_train_step(cfg, tx, mesh=mesh)
 
