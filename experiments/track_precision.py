@@ -50,7 +50,8 @@ def track_fates(results: dict, gt: dict, samples: dict, min_score: float = 0.0, 
     """Per track (scene, tracking_id), boxes with score >= ``min_score``: was its first box within
     ``radius`` m of a same-class GT box? -> {"tracks", "born_on_object", (born, box) -> count} with
     born in {"on object", "false"} and box in {"true", "false"} (each box against every GT of its
-    class in its sample). ``gt``: sample token -> [Box]; ``samples``: token -> sample record."""
+    class in its sample), and the quartiles of each group's mean track scores (("mean score", born)).
+    ``gt``: sample token -> [Box]; ``samples``: token -> sample record."""
     boxes_of = collections.defaultdict(list)
     for tok, boxes in results.items():
         for b in boxes:
@@ -58,15 +59,20 @@ def track_fates(results: dict, gt: dict, samples: dict, min_score: float = 0.0, 
                 continue
             same = [g.translation[:2] for g in gt.get(tok, []) if g.name == b["tracking_name"]]
             d = np.min(np.linalg.norm(np.array(same) - np.array(b["translation"][:2]), axis=-1)) if same else np.inf
-            boxes_of[(samples[tok]["scene_token"], b["tracking_id"])].append((samples[tok]["timestamp"], bool(d < radius)))
+            boxes_of[(samples[tok]["scene_token"], b["tracking_id"])].append(
+                (samples[tok]["timestamp"], bool(d < radius), b["tracking_score"]))
     out = collections.Counter()
+    means = collections.defaultdict(list)
     for track in boxes_of.values():
         track.sort()
         born = "on object" if track[0][1] else "false"
         out["born_on_object"] += born == "on object"
-        for _, hit in track:
+        means[born].append(np.mean([s for _, _, s in track]))
+        for _, hit, _ in track:
             out[(born, "true" if hit else "false")] += 1
     out["tracks"] = len(boxes_of)
+    for born, m in means.items():   # quartiles of the tracks' mean scores, as the protocol ranks them
+        out[("mean score", born)] = tuple(float(q) for q in np.percentile(m, [25, 50, 75]))
     return dict(out)
 
 
@@ -124,6 +130,10 @@ def main(argv=None):
     print(f"tracks (boxes with score >= {args.min_score:g}): {f['tracks']}, {f.get('born_on_object', 0)} born within 2 m "
           f"of an object; their boxes true / false {f.get(('on object', 'true'), 0)} / {f.get(('on object', 'false'), 0)}; "
           f"false-born tracks' boxes {f.get(('false', 'true'), 0)} / {f.get(('false', 'false'), 0)}")
+    for born in ("on object", "false"):
+        if ("mean score", born) in f:
+            print(f"mean track score (quartiles 25/50/75), tracks born {born}: "
+                  + " / ".join(f"{q:.3f}" for q in f[("mean score", born)]))
     return 0
 
 

@@ -228,6 +228,8 @@ def test_track_fates_split_boxes_by_whether_the_track_was_born_on_an_object():
     f = track_precision.track_fates(results, gt, samples, min_score=0.3)
     assert f["tracks"] == 4 and f["born_on_object"] == 2
     assert f[("on object", "true")] == 2 and f[("on object", "false")] == 1 and f[("false", "false")] == 3
+    # born false: tracks "2" and "4", every box 0.9 ("3" has no box >= 0.3)
+    assert f[("mean score", "false")] == pytest.approx((0.9, 0.9, 0.9))
 
 
 def test_track_precision_mean_mode_scores_each_box_with_its_tracks_mean():
