@@ -129,8 +129,10 @@ def load_params(path, abstract_params, *, fill=None, log=None):
     A shape that differs raises DatasetError (one line) either way."""
     from flax.traverse_util import flatten_dict, unflatten_dict
 
+    from pfjax.models.export import param_shapes
+
     got, read, where = _stored_params(path)
-    want = {jax.tree_util.keystr(k): tuple(v.shape) for k, v in jax.tree_util.tree_leaves_with_path(abstract_params)}
+    want = param_shapes(abstract_params)
     what = tree_mismatch(want, got)
     common = want.keys() & got.keys()
     if what is not None and (fill is None or any(want[k] != got[k] for k in common) or not common):
