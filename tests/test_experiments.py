@@ -245,3 +245,35 @@ def test_track_precision_mean_mode_scores_each_box_with_its_tracks_mean():
         {("A", "1"): 0.6, ("A", "2"): 0.3, ("B", "1"): 0.5})
     det = track_precision.as_detections(dict(meta={}, results=results), samples)["results"]
     assert [b["detection_score"] for b in det["s0"] + det["s1"] + det["s2"]] == pytest.approx([0.6, 0.3, 0.6, 0.5])
+
+
+def test_track_drift_follow_ratio_and_distance_by_age():
+    """An object walking 1 m per frame: a track that moves with it follows (ratio 1, distance 0);
+    one born on it that stays put has ratio 0 and its distance grows by 1 m a frame; a track born
+    far from any object is not counted."""
+    import track_drift
+    from pfjax.eval.gt import Box
+
+    samples = {f"s{t}": dict(scene_token="A", timestamp=t * 500_000) for t in range(4)}
+    gt = {f"s{t}": [Box(f"s{t}", (float(t), 0.0, 0.0), (1, 1, 1), (1, 0, 0, 0), (0, 0), 5, "pedestrian", -1.0,
+                        tracking_id="walker")] for t in range(4)}
+
+    def box(x, tid, score=0.9):
+        return dict(translation=[x, 0.0, 0.0], tracking_score=score, tracking_name="pedestrian", tracking_id=tid,
+                    velocity=[2.0, 0.0])
+
+    results = {f"s{t}": [box(float(t) + 0.5, "follows"), box(0.0, "stays"), box(30.0, "false")] for t in range(4)}
+    results["s0"].append(box(0.0, "late", score=0.1))          # born at s1 (its first box >= 0.3)
+    results["s1"].append(box(1.0, "late"))
+    tracks = track_drift.tracks_on_objects(results, gt, samples, min_score=0.3)
+    assert sorted(k[1] for k in tracks) == ["follows", "late", "stays"]
+    assert [tok for _, tok, _ in tracks[("A", "late")][2]] == ["s1"]
+    instances = {tok: {g.tracking_id: tuple(g.translation[:2]) for g in boxes} for tok, boxes in gt.items()}
+    one = lambda key: track_drift.drift_report({key: tracks[key]}, instances, max_age=4)["pedestrian"]   # noqa: E731
+    f, s = one(("A", "follows")), one(("A", "stays"))
+    assert f["follow"] == pytest.approx(1.0) and f["distance"] == pytest.approx([0.5] * 4) and f["within_2m"] == [1.0] * 4
+    assert s["follow"] == pytest.approx(0.0) and s["distance"] == pytest.approx([0.0, 1.0, 2.0, 3.0])
+    assert s["within_2m"] == [1.0, 1.0, 0.0, 0.0] and s["n"] == [1, 1, 1, 1] and s["steps"] == 3
+    assert s["object_speed"] == pytest.approx(2.0) and s["decoded_speed"] == pytest.approx(2.0)
+    both = track_drift.drift_report(tracks, instances, max_age=4)["pedestrian"]
+    assert both["tracks"] == 3 and both["n"] == [3, 2, 2, 2]

@@ -1,0 +1,124 @@
+"""Do tracks follow their objects? Inference-free (reads a tracking results JSON and the GT).
+
+For every track whose first box (score >= ``--min-score``) lies within 2 m of a same-class GT
+(the tracking protocol's class ranges), that GT instance is the track's object. Per class:
+
+* the distance from the track's box to its object by track age (0 = birth frame), and the share
+  within 2 m (the tracking protocol's match distance), where the object is still annotated;
+* the **follow ratio**: the least-squares b in  (track step) = b x (object step)  over consecutive
+  boxes of a track, global frame (1: the track moves with its object; 0: it stays where it was);
+* the object's median speed and the track boxes' median decoded speed on the same steps.
+
+    python experiments/track_drift.py --results R.json --dataroot /work/worlds/val_s2 [--split val]
+
+Result (2026-12-17, 2-vCPU AMD EPYC box), f3_sh step 450 (BENCHMARKS.md "Session 11") tracked on
+val_s2 with record_threshold 0.3 (``pfjax track --checkpoint /work/runs/f3_sh/checkpoints/450 --config
+":record_threshold=0.3" --dataroot /work/worlds/val_s2 --split val --out R.json``): pedestrians
+(567 tracks born on one) are within 2 m of their object in 89% / 60% / 27% of the frames at age
+1 / 3 / 7, follow ratio 0.03, object speed 1.0 m/s, decoded speed 0.01 m/s; cars (82 tracks)
+56% / 23% / 2%, follow ratio 0.30. The tracks stay where they were born while the objects walk
+away: neither the decoded velocity nor the forecast moves them, and the decoder does not
+re-localise them.
+"""
+from __future__ import annotations
+
+import argparse
+import collections
+
+import numpy as np
+
+
+def tracks_on_objects(results: dict, gt: dict, samples: dict, min_score: float = 0.3, radius: float = 2.0) -> dict:
+    """(scene token, tracking_id) -> (class, GT instance, [(timestamp, sample token, box)] by time)
+    for the tracks whose first box with score >= ``min_score`` is within ``radius`` m (xy) of a
+    same-class GT box of ``gt`` (sample token -> [Box]); the instance is the nearest such box's.
+    The track's boxes start at that first box."""
+    boxes_of = collections.defaultdict(list)
+    for tok, boxes in results.items():
+        for b in boxes:
+            boxes_of[(samples[tok]["scene_token"], b["tracking_id"])].append((samples[tok]["timestamp"], tok, b))
+    out = {}
+    for key, track in boxes_of.items():
+        track.sort(key=lambda x: x[0])
+        first = next((i for i, (_, _, b) in enumerate(track) if b["tracking_score"] >= min_score), None)
+        if first is None:
+            continue
+        _, tok, b = track[first]
+        same = [g for g in gt.get(tok, []) if g.name == b["tracking_name"]]
+        if not same:
+            continue
+        d = np.linalg.norm(np.array([g.translation[:2] for g in same]) - np.array(b["translation"][:2]), axis=-1)
+        if d.min() < radius:
+            out[key] = (b["tracking_name"], same[int(np.argmin(d))].tracking_id, track[first:])
+    return out
+
+
+def drift_report(tracks: dict, instances: dict, max_age: int = 8) -> dict:
+    """``tracks`` from ``tracks_on_objects``; ``instances``: sample token -> {instance: (x, y)} of
+    every annotated GT (unfiltered, so an object that leaves the class range is still found) ->
+    {class: dict(tracks, distance [max_age] (median, NaN where none), within_2m [max_age],
+    n [max_age], follow, object_speed, decoded_speed, steps)}."""
+    dist = collections.defaultdict(lambda: [[] for _ in range(max_age)])
+    steps = collections.defaultdict(list)      # class -> [(object step xy, track step xy, dt s, decoded v xy)]
+    count = collections.Counter()
+    for name, inst, track in tracks.values():
+        count[name] += 1
+        pos = [instances.get(tok, {}).get(inst) for _, tok, _ in track]
+        for age, ((_, _, b), p) in enumerate(zip(track[:max_age], pos)):
+            if p is not None:
+                dist[name][age].append(float(np.linalg.norm(np.subtract(p, b["translation"][:2]))))
+        for (ta, _, ba), (tb, _, bb), pa, pb in zip(track, track[1:], pos, pos[1:]):
+            if pa is not None and pb is not None:
+                steps[name].append((np.subtract(pb, pa), np.subtract(bb["translation"][:2], ba["translation"][:2]),
+                                    (tb - ta) / 1e6, np.asarray(bb.get("velocity", (0.0, 0.0))[:2], float)))
+    out = {}
+    for name in count:
+        d = dist[name]
+        s = steps[name]
+        g = np.array([x[0] for x in s]).reshape(-1, 2)
+        t = np.array([x[1] for x in s]).reshape(-1, 2)
+        dt = np.array([x[2] for x in s])
+        v = np.array([x[3] for x in s]).reshape(-1, 2)
+        gg = float(np.sum(g * g))
+        out[name] = dict(
+            tracks=count[name], steps=len(s),
+            distance=[float(np.median(a)) if a else float("nan") for a in d],
+            within_2m=[float(np.mean(np.array(a) < 2.0)) if a else float("nan") for a in d],
+            n=[len(a) for a in d],
+            follow=float(np.sum(g * t) / gg) if gg > 0 else float("nan"),
+            object_speed=float(np.median(np.linalg.norm(g, axis=1) / dt)) if len(s) else float("nan"),
+            decoded_speed=float(np.median(np.linalg.norm(v, axis=1))) if len(s) else float("nan"))
+    return out
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--results", required=True, help="tracking results JSON (pfjax track --out)")
+    p.add_argument("--dataroot", required=True)
+    p.add_argument("--version", default="v1.0-trainval")
+    p.add_argument("--min-score", type=float, default=0.3, help="a track is born at its first box with tracking_score >= this")
+    p.add_argument("--max-age", type=int, default=8, help="ages reported (frames since birth)")
+    args = p.parse_args(argv)
+
+    from pfjax.eval.gt import Tables
+    from pfjax.eval.tracking import CONFIG as TRACKING
+    from pfjax.eval.validate import read_results
+
+    data = read_results(args.results)["results"]
+    tables = Tables(args.dataroot, args.version)
+    every = tables.load_gt(list(data), "tracking")
+    gt = tables.filter_boxes(every, TRACKING["class_range"])
+    instances = {tok: {g.tracking_id: tuple(g.translation[:2]) for g in boxes} for tok, boxes in every.items()}
+    report = drift_report(tracks_on_objects(data, gt, tables.samples, args.min_score), instances, args.max_age)
+    print(f"{args.results}: tracks born within 2 m of an object (first box with score >= {args.min_score:g})")
+    for name, r in sorted(report.items(), key=lambda kv: -kv[1]["tracks"]):
+        print(f"{name}: {r['tracks']} tracks, follow ratio {r['follow']:.2f} over {r['steps']} steps, object speed "
+              f"{r['object_speed']:.2f} m/s, decoded speed {r['decoded_speed']:.2f} m/s")
+        print("  age:             " + " ".join(f"{a:5d}" for a in range(args.max_age)))
+        print("  median distance: " + " ".join(f"{x:5.2f}" for x in r["distance"]))
+        print("  within 2 m:      " + " ".join(f"{x:5.2f}" for x in r["within_2m"]))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
