@@ -14,11 +14,11 @@ For every track whose first box (score >= ``--min-score``) lies within 2 m of a 
 Result (2026-12-17, 2-vCPU AMD EPYC box), f3_sh step 450 (BENCHMARKS.md "Session 11") tracked on
 val_s2 with record_threshold 0.3 (``pfjax track --checkpoint /work/runs/f3_sh/checkpoints/450 --config
 ":record_threshold=0.3" --dataroot /work/worlds/val_s2 --split val --out R.json``): pedestrians
-(567 tracks born on one) are within 2 m of their object in 89% / 60% / 27% of the frames at age
-1 / 3 / 7, follow ratio 0.03, object speed 1.0 m/s, decoded speed 0.01 m/s; cars (82 tracks)
-56% / 23% / 2%, follow ratio 0.30. The tracks stay where they were born while the objects walk
-away: neither the decoded velocity nor the forecast moves them, and the decoder does not
-re-localise them.
+(567 tracks born on one) are within 2 m of their object in 89% / 61% / 25% of the frames at age
+1 / 3 / 7, follow ratio -0.02 over 5519 steps, object speed 0.98 m/s, decoded speed 0.01 m/s; cars
+(82 tracks, most of them parked: median object speed 0.00 m/s) 56% / 23% / 2%, follow ratio 0.18.
+The tracks stay where they were born while the pedestrians walk away: neither the decoded
+velocity nor the forecast moves them, and the decoder does not re-localise them.
 """
 from __future__ import annotations
 

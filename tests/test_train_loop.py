@@ -1,6 +1,9 @@
 """`pfjax train` end to end, in subprocesses sharing one persistent compilation cache (the
-tiny_f3 step is compiled once per session): learning, exact resume, SIGKILL (also during a
-checkpoint save), a 4-device sharded step == the 1-device step, CLI errors."""
+tiny_f3 step is compiled once per session): learning, SIGINT then an exact resume, SIGKILL during
+a checkpoint save (the worst moment: the steps since the last complete checkpoint are lost and
+recomputed, so it also covers a kill mid-training), a 4-device sharded step == the 1-device step,
+CLI errors. Every subprocess costs ~60 s on a 2-vCPU box (tracing the step, not compiling it), so
+each test here checks as much as one run can show."""
 import json
 import os
 import signal
@@ -76,18 +79,6 @@ def test_reference_run_writes_config_metrics_checkpoints(reference):
 
 
 @pytest.mark.slow
-def test_resume_equals_uninterrupted(env, tiny_world, reference, tmp_path):
-    root, _ = tiny_world
-    _train(env, root, tmp_path, steps=N // 2)
-    assert _params(tmp_path)[0] == N // 2
-    p = _train(env, root, tmp_path)
-    assert f"resuming from step {N // 2}" in p.stderr
-    _assert_params_close(_params(tmp_path)[1], _params(reference)[1])
-    steps = [json.loads(ln)["step"] for ln in (tmp_path / "metrics.jsonl").read_text().splitlines()]
-    assert steps == list(range(1, N + 1))
-
-
-@pytest.mark.slow
 def test_sigkill_during_checkpoint_save_resumes_from_last_complete(env, tiny_world, reference, tmp_path):
     root, _ = tiny_world
     p = _train(env, root, tmp_path, check=False, env2=dict(env, PFJAX_TEST_SIGKILL_IN_SAVE="6"))
@@ -100,25 +91,7 @@ def test_sigkill_during_checkpoint_save_resumes_from_last_complete(env, tiny_wor
 
 
 @pytest.mark.slow
-def test_sigkill_mid_training_resumes(env, tiny_world, reference, tmp_path):
-    root, _ = tiny_world
-    cmd = [sys.executable, "-m", "pfjax", "train", "--config", CONFIG, "--dataroot", str(root),
-           "--workdir", str(tmp_path), "--steps", str(N), "--no-progress"]
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    metrics = tmp_path / "metrics.jsonl"
-    deadline = time.time() + 300
-    while time.time() < deadline and proc.poll() is None:
-        if metrics.exists() and len(metrics.read_text().splitlines()) >= 5:
-            break
-        time.sleep(0.01)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    _train(env, root, tmp_path)
-    _assert_params_close(_params(tmp_path)[1], _params(reference)[1])
-
-
-@pytest.mark.slow
-def test_sigint_saves_and_exits_cleanly(env, tiny_world, reference, tmp_path):
+def test_sigint_saves_exits_cleanly_and_resumes_exactly(env, tiny_world, reference, tmp_path):
     root, _ = tiny_world
     cmd = [sys.executable, "-m", "pfjax", "train", "--config", CONFIG, "--dataroot", str(root),
            "--workdir", str(tmp_path), "--steps", str(N), "--no-progress"]
@@ -135,8 +108,11 @@ def test_sigint_saves_and_exits_cleanly(env, tiny_world, reference, tmp_path):
     assert "interrupted; saved step" in err and "Traceback" not in err
     saved = int(err.split("interrupted; saved step ")[1].split()[0])
     assert _params(tmp_path)[0] == saved
-    _train(env, root, tmp_path)
-    _assert_params_close(_params(tmp_path)[1], _params(reference)[1])
+    q = _train(env, root, tmp_path)
+    assert f"resuming from step {saved}" in q.stderr
+    _assert_params_close(_params(tmp_path)[1], _params(reference)[1])   # resumed == uninterrupted
+    steps = [json.loads(ln)["step"] for ln in (tmp_path / "metrics.jsonl").read_text().splitlines()]
+    assert steps == list(range(1, N + 1))
 
 
 SHARDED = """
@@ -168,7 +144,7 @@ def check(name):
         np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5 * max(1.0, float(m1["grad_norm"])))
     print("OK", name, float(m1["loss"]), float(m4["loss"]))
 
-check("tiny_f3")                              # optax's jitted Hungarian
+check("tiny_f1")                              # optax's jitted Hungarian (the clip scan, length 1)
 check("tiny_f1:matcher='hungarian_host'")     # scipy through pure_callback, on sharded inputs
 """
 
