@@ -152,6 +152,10 @@ class TrainConfig(_Replace):
     fp_tracks: int = 0                 # pfjax option (MOTR's false-positive track insertion, not in the
                                        # released code): per frame the n best-scoring unmatched fresh queries
                                        # become tracks holding no GT, background next frame (pfjax.train.assignment)
+    track_ref_noise: float = 0.0       # pfjax option (query denoising as DN-DETR, not in the released code):
+                                       # N(0, sigma^2) metres on the xy of every live track query's propagated
+                                       # reference point in training, so one that keeps its old position pays
+                                       # for it and has to re-localise its object (pfjax.train.step)
     matcher: str = "hungarian_host"    # pfjax.train.matching.MATCHERS (scipy on the host, as the released
                                        # code's HungarianAssigner3D; "hungarian": optax's jitted solver)
     cls_weight: float = 2.0            # focal, in the cost and the loss

@@ -87,6 +87,19 @@ def frame_loss(outputs, live, slot_gt, targets, cfg, lidar2img=None):
     return terms, refined_index, refined["num_pos"]
 
 
+def jitter_track_refs(cfg, state, rng):
+    """``train.track_ref_noise`` = sigma: N(0, sigma^2) metres on the xy of every live slot's
+    reference point and box centre (after propagation, before the frame's forward pass)."""
+    from pfjax.models.pftrack import fast_key
+
+    pc = cfg.model.pc_range
+    span = jnp.asarray([pc[3] - pc[0], pc[4] - pc[1]], jnp.float32)
+    noise = cfg.train.track_ref_noise * jax.random.normal(fast_key(rng), state.ref[:, :2].shape)   # [K, 2] m
+    noise = jnp.where(state.live[:, None], noise, 0.0)
+    ref = state.ref.at[:, :2].set(jnp.clip(state.ref[:, :2] + noise / span, 0.0, 1.0))
+    return state.replace(ref=ref, box=state.box.at[:, :2].add((ref[:, :2] - state.ref[:, :2]) * span))
+
+
 def clip_loss(params, cfg, clip, rng, *, model=None):
     """One clip ({"frames": [L, ...], "targets": [L, ...]}) -> (loss, aux).
 
@@ -98,10 +111,14 @@ def clip_loss(params, cfg, clip, rng, *, model=None):
     model = model or _model()
     mc = cfg.model
 
+    num_frames = clip["frames"]["images"].shape[0]
+
     def body(carry, xs):
         state, slot_gt = carry
         t, frame, targets = xs
         state = propagate(cfg, state, frame)
+        if cfg.train.track_ref_noise > 0:
+            state = jitter_track_refs(cfg, state, jax.random.fold_in(rng, num_frames + t))
         outputs, _ = model.frame_forward(params, cfg, state, frame, train=True,
                                          rng=jax.random.fold_in(rng, t))
         terms, refined_index, num_pos = frame_loss(outputs, state.live, slot_gt, targets, cfg, frame["lidar2img"])
@@ -119,7 +136,6 @@ def clip_loss(params, cfg, clip, rng, *, model=None):
                      centre_err_max=err.max(initial=0.0))
         return (state, slot_gt), (terms, stats)
 
-    num_frames = clip["frames"]["images"].shape[0]
     carry0 = (init_state(cfg), jnp.full((cfg.tracker.num_slots,), assignment.NO_GT, jnp.int32))
     (state, _), (terms, stats) = jax.lax.scan(
         body, carry0, (jnp.arange(num_frames), clip["frames"], clip["targets"]))
