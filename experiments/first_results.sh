@@ -18,7 +18,7 @@ VAL=${VAL:-/work/worlds/val_s2}
 OUT=${OUT:-/work/results}
 V=v1.0-trainval
 F1_STEPS=${F1_STEPS:-1491}
-STAGES=${STAGES:-"f1 f3 eval tables variants"}   # also: session9, session10
+STAGES=${STAGES:-"f1 f3 eval tables variants"}   # also: session9, session10, session11
 mkdir -p "$OUT"
 has() { [[ " $STAGES " == *" $1 "* ]]; }
 say() { echo "[first_results $(date +%H:%M:%S)] $*"; }
@@ -83,6 +83,23 @@ if has session10; then
     done
   done
   python experiments/output_policy.py --checkpoint "$RUNS/f3_sh/checkpoints/450" --config ":record_threshold=0.3" --dataroot "$VAL"
+fi
+if has session11; then
+  # Session 11 (BENCHMARKS.md "Session 11"): do the tracks follow their objects? Then 100 f3 steps from f3_sh
+  # step 450 with and without longer clips / track reference noise, and tracking-by-detection with SimpleTrack.
+  say "session 11 -> $RUNS/f3_sh2, $RUNS/f3_c5, $RUNS/f3_rn, $RUNS/tbd_sh"
+  python experiments/track_drift.py --results "$OUT/f3_sh450_bs0.0.json" --dataroot "$VAL" | tee "$OUT/f3_sh450_drift.txt"
+  for run in "f3_sh2:" "f3_c5:,clip_len=5" "f3_rn:,track_ref_noise=1.0"; do
+    name=${run%%:*}; change=${run#*:}
+    pfjax train --config "f3:$F3,fp_tracks=8,lr=5e-5$change,total_steps=900,warmup_steps=20,keep_checkpoints=20,checkpoint_every=50" --dataroot "$TRAIN" --version $V --workdir "$RUNS/$name" --init "$RUNS/f3_sh" --steps 100 --no-progress
+    pfjax track --checkpoint "$RUNS/$name/checkpoints/100" --config ":record_threshold=0.3" --dataroot "$VAL" --version $V --split val --out "$OUT/${name}_100.json"
+    pfjax eval --dataroot "$VAL" --version $V --split val --results "$OUT/${name}_100.json" | tee "$OUT/${name}_100_eval.txt"
+    for score in box mean; do
+      python experiments/track_precision.py --results "$OUT/${name}_100.json" --dataroot "$VAL" --score $score | tee "$OUT/${name}_100_precision_$score.txt"
+    done
+    python experiments/track_drift.py --results "$OUT/${name}_100.json" --dataroot "$VAL" | tee "$OUT/${name}_100_drift.txt"
+  done
+  python experiments/tbd_baselines.py --checkpoint "$RUNS/f1_sh/checkpoints/1200" --config "f1:$F3" --workdir "$RUNS/tbd_sh" --pftrack "$OUT/f3_sh450_bs0.0.json"
 fi
 # tracker.record_threshold tuned on the training world's 4 val scenes (experiments/record_threshold.py), used by every later row.
 tuned() { python -c "import json; print(json.load(open('experiments/results/record_threshold.json'))['meta']['chosen'])"; }
