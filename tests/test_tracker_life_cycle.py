@@ -304,3 +304,35 @@ def test_extended_score_last_keeps_the_last_confident_score_until_the_next_commi
     assert not bool(state.extended[slot]) and valid_rows(outs)["scores"][0] == pytest.approx(0.6)
     with pytest.raises(ValueError, match="extended_score"):
         tiny_cfg(extended_score="mean")
+
+
+def test_reanchor_moves_a_living_track_onto_its_mutually_nearest_candidate_keeping_its_id():
+    """tracker.reanchor (pfjax option): a track living on this frame (confident or extended) takes
+    the box and score of its mutually nearest same-class birth candidate within r m, keeps its id,
+    and that query is not born; another class, a farther query, or one nearer to another track
+    is handled as without the option (0 = off)."""
+    on, off = tiny_cfg(reanchor=2.0), CFG
+    z = (0.0, 0.0)
+    frame0 = dict(dets=[(0, 0.9, (5.0, 0.0, 0.0), z), (1, 0.9, (20.0, 0.0, 0.0), z), (2, 0.9, (30.0, 0.0, 0.0), z)])
+    state, _, _ = run_frame(on, tracker.init_state(on), make_outputs(on, **frame0))
+    slot = {round(float(x)): int(k) for k, x in zip(np.flatnonzero(np.asarray(state.live)),
+                                                    np.asarray(state.box)[np.asarray(state.live), 0])}
+    ids = {x: int(state.ids[k]) for x, k in slot.items()}
+    # frame 1: the track at 5 m stays (confident), its object re-detected at 6.5 m; the one at 20 m
+    # is low (extended) with a candidate at 21 m and another at 21.5 m; the one at 30 m has a
+    # pedestrian candidate beside it and a car candidate 3 m away; a car far from every track.
+    frame1 = dict(tracks=[(slot[5], 0.9, (5.0, 0.0, 0.0), z), (slot[20], 0.1, (20.0, 0.0, 0.0), z),
+                          (slot[30], 0.9, (30.0, 0.0, 0.0), z)],
+                  dets=[(0, 0.6, (6.5, 0.0, 0.0), z), (1, 0.7, (21.0, 0.0, 0.0), z), (2, 0.8, (21.5, 0.0, 0.0), z),
+                        (3, 0.9, (30.5, 0.0, 0.0), z, 1), (4, 0.9, (33.0, 0.0, 0.0), z), (5, 0.9, (50.0, 0.0, 0.0), z)])
+    for cfg, births in ((off, 6), (on, 4)):
+        s1, outs, aux = run_frame(cfg, state, make_outputs(cfg, **frame1))
+        assert int(aux["births"]) == births
+    live = np.asarray(s1.live)
+    box = {round(float(x), 1): (int(i), float(p)) for x, i, p in
+           zip(np.asarray(s1.box)[live, 0], np.asarray(s1.ids)[live], np.asarray(s1.score)[live])}
+    assert box[6.5] == (ids[5], pytest.approx(0.6)) and box[21.0][0] == ids[20] and box[30.0][0] == ids[30]
+    assert int(aux["extended"]) == 0 and not bool(s1.extended[slot[20]])
+    assert sorted(box) == [6.5, 21.0, 21.5, 30.0, 30.5, 33.0, 50.0]
+    new_ids = {i for i, _ in box.values()} - set(ids.values())
+    assert len(new_ids) == 4                                               # 21.5, 30.5 (pedestrian), 33, 50

@@ -123,6 +123,10 @@ class TrackerConfig(_Replace):
                                        # within this many metres (xy) of a same-class track that lives on
                                        # this frame, nor of a higher-scoring same-class birth candidate
                                        # (0 = off, the released behaviour; measured: experiments/birth_suppression.py)
+    reanchor: float = 0.0              # pfjax option, not in the released code: a track living on this frame
+                                       # takes the outputs (box, feature, score, forecast) of its mutually
+                                       # nearest same-class birth candidate within this many metres (xy), keeping
+                                       # its id; that query is not born (0 = off; BENCHMARKS.md "Session 11")
     drop_outside: bool = True          # a track whose propagated ref point leaves pc_range (x, y) dies
                                        # (pfjax: PETR clips such refs; the slot would leak otherwise)
 

@@ -7,7 +7,8 @@
   their forecast for < ``max_age`` frames, kill at ``max_age``, on a non-tracking class and
   (``drop_outside``) when propagated out of ``pc_range``,
   birth confident fresh queries into free slots (highest score first; ``overflow`` flag),
-  optionally not near a live track or a better candidate (``birth_suppression``, pfjax).
+  optionally not near a live track or a better candidate (``birth_suppression``, pfjax), and
+  optionally moving a living track onto its nearest birth candidate instead (``reanchor``, pfjax).
 * ``emit``: the fixed-shape per-frame output (INTERFACES.md "Tracker outputs").
 """
 from __future__ import annotations
@@ -108,6 +109,23 @@ def suppressed_births(outputs, state: TrackerState, candidate, committed, extend
     return by_track | jnp.any(near(fresh_xy, fresh_xy, fresh_label, fresh_label) & better, 1)
 
 
+def reanchor_sources(outputs, state: TrackerState, candidate, committed, extend, M: int, radius: float):
+    """[K] int32: the fresh query whose outputs slot k takes (-1: none). A slot living on this frame
+    (committed: its refined box and class; extended: its propagated box and class) and a birth
+    candidate pair when they are of one class, within ``radius`` m (xy) and each other's nearest
+    such partner (mutual nearest neighbours: one-to-one without an assignment solver)."""
+    xy, labels = outputs.refined_boxes[:, :2], outputs.labels
+    track_xy = jnp.where(committed[:, None], xy[M:], state.box[:, :2])                      # [K, 2]
+    track_label = jnp.where(committed, labels[M:], state.label)
+    d2 = jnp.sum((track_xy[:, None] - xy[None, :M]) ** 2, -1)                               # [K, M]
+    ok = ((d2 < radius ** 2) & (track_label[:, None] == labels[None, :M])
+          & (committed | extend)[:, None] & candidate[None])
+    d2 = jnp.where(ok, d2, jnp.inf)
+    best_fresh, best_track = jnp.argmin(d2, 1), jnp.argmin(d2, 0)                           # [K], [M]
+    mutual = jnp.any(ok, 1) & (best_track[best_fresh] == jnp.arange(committed.shape[0]))
+    return jnp.where(mutual, best_fresh, -1).astype(jnp.int32)
+
+
 def life_cycle(cfg, state: TrackerState, outputs):
     """Inference life cycle of one frame -> (state, aux). ``state`` is the propagated state the
     outputs were computed from."""
@@ -134,9 +152,14 @@ def life_cycle(cfg, state: TrackerState, outputs):
     commit_low = jnp.zeros_like(keep_low) if t.extension else keep_low & tracking_trk
     committed = (confident & tracking_trk) | commit_low
     source = jnp.where(committed, M + jnp.arange(K), -1)
+    candidate = (scores[:M] > t.record_threshold) & tracking[:M]   # birth: score > 0.4 (PFTRACK.md §5)
+    if t.reanchor > 0:   # a living track takes over its nearest candidate, which is then not born
+        anchor = reanchor_sources(outputs, state, candidate, committed, extend, M, t.reanchor)
+        source = jnp.where(anchor >= 0, anchor, source)
+        committed, extend = committed | (anchor >= 0), extend & (anchor < 0)
+        candidate = candidate & ~jnp.zeros((M,), bool).at[jnp.where(anchor >= 0, anchor, M)].set(True, mode="drop")
     # Births into slots that are free after this frame's commits/extensions.
     free = ~(committed | extend)
-    candidate = (scores[:M] > t.record_threshold) & tracking[:M]   # birth: score > 0.4 (PFTRACK.md §5)
     if t.birth_suppression > 0:
         candidate = candidate & ~suppressed_births(outputs, state, candidate, committed, extend, M, t.birth_suppression)
     birth_src, overflow = allocate_births(candidate, scores[:M], free)
