@@ -15,7 +15,25 @@ nuScenes val's 150: compare them between rows, not with the paper's column.
 
     nice -n 19 python experiments/tbd_baselines.py --checkpoint /work/runs/f1_q500 [--pftrack pftrack_val_s2.json]
 
-Result (2026-12-13, 2-vCPU x86_64 CPU box shared with other jobs, wall 632 s: detection 156 s for
+Result (2026-12-17, 2-vCPU AMD EPYC box beside training runs, wall 2889 s: detection 669 s for 560
+frames, baselines 2171 s of which SimpleTrack's GIoU association ~1800 s), f1_sh step 1200 (BENCHMARKS.md
+"Session 11"):
+
+    nice -n 15 python experiments/tbd_baselines.py --checkpoint /work/runs/f1_sh/checkpoints/1200 --config "f1:multiview_pe=False,point_sampling=True,point_sampling_layers=True" --workdir /work/runs/tbd_sh --pftrack R.json
+
+detections mAP 0.1018, NDS 0.1410; R.json = f3_sh step 450 tracked with record_threshold 0.3.
+
+| tracker | paper analogue | threshold (tuned) | AMOTA | AMOTP | RECALL | MOTA | IDS | paper AMOTA | paper IDS |
+|---|---|---|---|---|---|---|---|---|---|
+| kalman | AB3DMOT | 0.20 | 0.000 | 1.919 | 15.5% | 0.000 | 1721 | 0.329 | 2677 |
+| greedy | CenterPoint | 0.40 | 0.002 | 1.984 | 3.5% | 0.004 | 177 | 0.383 | 3082 |
+| simpletrack | SimpleTrack | 0.40 | 0.001 | 1.955 | 4.2% | 0.003 | 166 | 0.402 | 2053 |
+| pftrack | PF-Track-S | - | 0.000 | 1.967 | 5.6% | 0.000 | 271 | 0.408 | 166 |
+
+The first non-zero AMOTA on the unseen val world (greedy 0.0023, SimpleTrack 0.0007), far below
+the paper because the detector is (mAP 0.10).
+
+Earlier result (2026-12-13, 2-vCPU x86_64 CPU box shared with other jobs, wall 632 s: detection 156 s for
 560 frames, baselines 403 s; the first f1 recipe, step 1389 of 1800, training interrupted there):
 
     nice -n 19 python experiments/tbd_baselines.py --checkpoint /work/runs/f1_q150 --config "f1:aux_2d=False,num_queries=150,multiview_pe=False"
