@@ -153,11 +153,13 @@ def life_cycle(cfg, state: TrackerState, outputs):
     committed = (confident & tracking_trk) | commit_low
     source = jnp.where(committed, M + jnp.arange(K), -1)
     candidate = (scores[:M] > t.record_threshold) & tracking[:M]   # birth: score > 0.4 (PFTRACK.md §5)
+    anchored = jnp.zeros((K,), bool)
     if t.reanchor > 0:   # a living track takes over its nearest candidate, which is then not born
         anchor = reanchor_sources(outputs, state, candidate, committed, extend, M, t.reanchor)
-        source = jnp.where(anchor >= 0, anchor, source)
-        committed, extend = committed | (anchor >= 0), extend & (anchor < 0)
-        candidate = candidate & ~jnp.zeros((M,), bool).at[jnp.where(anchor >= 0, anchor, M)].set(True, mode="drop")
+        anchored = anchor >= 0
+        source = jnp.where(anchored, anchor, source)
+        committed, extend, commit_low = committed | anchored, extend & ~anchored, commit_low & ~anchored
+        candidate = candidate & ~jnp.zeros((M,), bool).at[jnp.where(anchored, anchor, M)].set(True, mode="drop")
     # Births into slots that are free after this frame's commits/extensions.
     free = ~(committed | extend)
     if t.birth_suppression > 0:
@@ -170,7 +172,7 @@ def life_cycle(cfg, state: TrackerState, outputs):
         score=jnp.where(extend, state.score, new_state.score) if t.extended_score == "last" else new_state.score,
         misses=jnp.where(commit_low, misses, new_state.misses),
         overflow=state.overflow | overflow)
-    removed = (confident | (keep_low & ~extend)) & ~tracking_trk   # non-tracking class
+    removed = (confident | (keep_low & ~extend)) & ~tracking_trk & ~anchored   # non-tracking class
     aux = dict(births=jnp.sum(birth_src >= 0), deaths=jnp.sum(dies | outside | removed),
                extended=jnp.sum(extend), overflow=overflow)
     return new_state, aux
