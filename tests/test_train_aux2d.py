@@ -82,9 +82,11 @@ def test_image_forward_is_the_full_models_2d_head():
     params = models.init(jax.random.PRNGKey(1), cfg)
     frame = models.dummy_frame(cfg)
     frame["images"] = np.random.default_rng(0).integers(0, 255, frame["images"].shape, np.uint8)
-    full, _ = models.frame_forward(params, cfg, tracker.init_state(cfg), frame, train=False)
-    np.testing.assert_allclose(np.asarray(models.image_forward(params, cfg, frame["images"])),
-                               np.asarray(full.image_logits), rtol=1e-5, atol=1e-5)
+    opts = models.pftrack.compiler_options()           # jitted: ~3x faster than op by op on CPU
+    full, _ = jax.jit(lambda p, s, f: models.frame_forward(p, cfg, s, f, train=False),
+                      compiler_options=opts)(params, tracker.init_state(cfg), frame)
+    image = jax.jit(lambda p, i: models.image_forward(p, cfg, i), compiler_options=opts)(params, frame["images"])
+    np.testing.assert_allclose(np.asarray(image), np.asarray(full.image_logits), rtol=1e-5, atol=1e-5)
 
 
 def test_stage_f0_trains_the_image_branch_only_and_learns():
@@ -131,8 +133,9 @@ def test_f0_loss_is_the_f1_losss_aux_2d_term():
     params = models.init(jax.random.PRNGKey(2), f0)
     batch = make_sampler(f0, [syn.scene(1)]).batch(0, batch_size=2, seed=0)
     rng = jax.random.key(0)
-    loss0, aux0 = S.image_batch_loss(params, f0, batch, rng)
-    _, aux1 = S.batch_loss(params, f1, batch, rng)
+    opts = models.pftrack.compiler_options()           # jitted: faster than op by op on CPU
+    loss0, aux0 = jax.jit(lambda p, b: S.image_batch_loss(p, f0, b, rng), compiler_options=opts)(params, batch)
+    _, aux1 = jax.jit(lambda p, b: S.batch_loss(p, f1, b, rng), compiler_options=opts)(params, batch)
     assert float(aux1["aux_2d"]) > 0 and float(aux1["refined_cls"]) > 0
     np.testing.assert_allclose(float(loss0), float(aux1["aux_2d"]), rtol=1e-5)
     assert float(aux0["aux_2d"]) == float(loss0)
