@@ -340,3 +340,28 @@ def test_track_ref_noise_moves_live_slots_only_by_sigma_metres():
     np.testing.assert_allclose(moved, np.asarray(a.box[:, :2]), atol=1e-4)
     assert np.all(moved[~live] == 0) and np.all(np.asarray(a.ref[:, 2]) == 0.5)
     assert 0.45 < moved[live].std() < 0.55 and abs(moved[live].mean()) < 0.05
+
+
+def test_f5_stage_is_f3_with_five_frame_clips_and_queue_and_inits_from_f3():
+    """The released code's f5 stage: 5-frame clips and a 5-frame query queue at lr 1e-4; the queue
+    length changes no parameter shape, so an f3 checkpoint initialises it."""
+    from pfjax import models
+    from pfjax.configs import get_config
+
+    f3, f5 = get_config("f3"), get_config("f5")
+    assert (f5.train.clip_len, f5.model.hist_len, f5.train.lr) == (5, 5, 1e-4)
+    assert (f3.train.clip_len, f3.model.hist_len) == (3, 3) and f5.train.stage == "f5"
+    assert f5.model.replace(hist_len=3) == f3.model
+    shapes = [jax.tree.map(lambda x: x.shape, jax.eval_shape(lambda r: models.init(r, c), jax.random.key(0)))
+              for c in (f3, f5)]
+    assert shapes[0] == shapes[1]
+    # a 5-frame clip with a 5-frame queue traces through the training loss (shapes only)
+    import train_synthetic as syn
+    from pfjax.train import step as S
+    from pfjax.train.loop import make_sampler
+    tiny = get_config("tiny_f3:hist_len=5,clip_len=5")
+    clip = jax.tree.map(lambda x: x[0], make_sampler(tiny, [syn.scene(0)]).batch(0, batch_size=1, seed=0))
+    assert clip["frames"]["images"].shape[0] == 5
+    params = jax.eval_shape(lambda r: models.init(r, tiny), jax.random.key(0))
+    loss, _ = jax.eval_shape(lambda p, c: S.clip_loss(p, tiny, c, jax.random.key(0)), params, clip)
+    assert loss.shape == ()

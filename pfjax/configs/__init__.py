@@ -105,11 +105,12 @@ CONFIGS = {"tiny": tiny, "cpu_default": cpu_default, "paper_s": paper_s, "paper_
 # queries fresh; f3: 3-frame clips (the tracker), initialised from an f1 checkpoint:
 #   pfjax train --config f1 --dataroot D --workdir runs/f1
 #   pfjax train --config f3 --dataroot D --workdir runs/f3 --init runs/f1
-# (pfjax's optional f0 before f1: the image branch alone, on the auxiliary 2-D loss.)
+# (pfjax's optional f0 before f1: the image branch alone, on the auxiliary 2-D loss; the released
+# code's optional f5 after f3: 5-frame clips and queue, --init runs/f3.)
 # ---------------------------------------------------------------------------------------
 def _stage(base, stage: str, **train) -> Config:
     cfg = base()
-    clip_len = 1 if stage in ("f0", "f1") else 3
+    clip_len = {"f0": 1, "f1": 1, "f5": 5}.get(stage, 3)
     return cfg.replace(name=f"{cfg.name}_{stage}" if cfg.name != "cpu_default" else stage,
                        train=cfg.train.replace(stage=stage, clip_len=clip_len, **train))
 
@@ -138,6 +139,16 @@ def f3() -> Config:
     (warmup 15), 128 GT slots, --init f1."""
     return _stage(cpu_default, "f3", batch_size=2, total_steps=150, lr=2e-4, warmup_steps=15,
                   resize_range=(1.0, 1.1), gt_capacity=128, checkpoint_every=25)
+
+
+def f5() -> Config:
+    """The released code's optional last stage (its configs/tracking/petr/f5_q500_800x320.py: 5-frame
+    clips, a 5-frame query queue, lr 1e-4 with load_from an f3 checkpoint; not in the paper's text):
+    the cpu_default tracker with ``clip_len=5`` and ``hist_len=5``, B=2, 150 steps at lr 1e-4
+    (warmup 15), --init f3 (the queue length changes no parameter shape)."""
+    cfg = _stage(cpu_default, "f5", batch_size=2, total_steps=150, lr=1e-4, warmup_steps=15,
+                 resize_range=(1.0, 1.1), gt_capacity=128, checkpoint_every=25)
+    return cfg.replace(model=cfg.model.replace(hist_len=5))
 
 
 def _tiny_train(stage: str) -> Config:
@@ -178,7 +189,7 @@ def paper_s_f3() -> Config:
                   gridmask_prob=0.7, gt_capacity=128, checkpoint_every=1000)
 
 
-CONFIGS.update(f0=f0, f1=f1, f3=f3, tiny_f0=tiny_f0, tiny_f1=tiny_f1, tiny_f3=tiny_f3, paper_s_f1=paper_s_f1, paper_s_f3=paper_s_f3)
+CONFIGS.update(f0=f0, f1=f1, f3=f3, f5=f5, tiny_f0=tiny_f0, tiny_f1=tiny_f1, tiny_f3=tiny_f3, paper_s_f1=paper_s_f1, paper_s_f3=paper_s_f3)
 
 def override(cfg: Config, **kw) -> Config:
     """Set fields by name in whichever section (tracker, model, backbone, train, top) has them."""

@@ -138,7 +138,7 @@ class TrackerConfig(_Replace):
 @dataclasses.dataclass(frozen=True)
 class TrainConfig(_Replace):
     """Training-stage settings; the training code (pfjax/train) owns and extends this section."""
-    stage: str = "f3"                  # f0 (image branch alone, pfjax) | f1 (single-frame detector) | f3 (3-frame clips)
+    stage: str = "f3"                  # f0 (image branch alone, pfjax) | f1 (single-frame detector) | f3 (3-frame clips) | f5 (5-frame clips, released code)
     clip_len: int = 3                  # frames per clip (f1: 1)
     batch_size: int = 2                # B clips per step (global, over all devices)
     total_steps: int = 2000            # schedule length; `pfjax train --steps` overrides
