@@ -208,8 +208,10 @@ def make_train_step(cfg, tx, *, mesh=None, model=None, donate: bool = True):
     """-> jitted ``step(state, batch) -> (state, metrics)``; with ``mesh``, the batch's leading
     axis is sharded over mesh axis "data" and the state replicated."""
     import functools
+    from pfjax.models.pftrack import compiler_options
+
     fn = functools.partial(train_step, cfg=cfg, tx=tx, model=model)
-    kw = dict(donate_argnums=(0,) if donate else ())
+    kw = dict(donate_argnums=(0,) if donate else (), compiler_options=compiler_options())   # test suite: -O0
     if mesh is not None:
         rep, data = shardings(mesh)
         kw.update(in_shardings=(rep, data), out_shardings=(rep, rep))
