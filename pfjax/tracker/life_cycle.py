@@ -159,7 +159,7 @@ def life_cycle(cfg, state: TrackerState, outputs):
         anchored = anchor >= 0
         source = jnp.where(anchored, anchor, source)
         committed, extend, commit_low = committed | anchored, extend & ~anchored, commit_low & ~anchored
-        candidate = candidate & ~jnp.zeros((M,), bool).at[jnp.where(anchored, anchor, M)].set(True, mode="drop")
+        candidate = candidate.at[jnp.where(anchored, anchor, M)].set(False, mode="drop")
     # Births into slots that are free after this frame's commits/extensions.
     free = ~(committed | extend)
     if t.birth_suppression > 0:
