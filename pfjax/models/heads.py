@@ -59,6 +59,11 @@ def denormalize_centre(p, pc_range):
     return p * (hi - lo) + lo
 
 
+def xy_span(pc_range):
+    """[2] metres spanned by ``pc_range`` in x and y (a normalised unit of the reference point)."""
+    return jnp.asarray([pc_range[3] - pc_range[0], pc_range[4] - pc_range[1]], jnp.float32)
+
+
 def decode_box(reg, ref, pc_range):
     """reg [..., 10] raw, ref [..., 3] normalised -> box code [..., 10] (centre in metres)."""
     centre = jax.nn.sigmoid(reg[..., CENTRE] + inverse_sigmoid(ref))

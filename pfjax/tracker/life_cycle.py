@@ -91,22 +91,29 @@ def allocate_births(candidate, score, free):
     return source, n_cand > n_free
 
 
+def living_tracks(outputs, state: TrackerState, committed, M: int):
+    """xy [K, 2] and class [K] of every slot on this frame: committed slots their refined box and
+    class, the others their propagated box and class."""
+    xy, labels = outputs.refined_boxes[:, :2], outputs.labels
+    return (jnp.where(committed[:, None], xy[M:], state.box[:, :2]),
+            jnp.where(committed, labels[M:], state.label))
+
+
+def near(a, b, label_a, label_b, radius):
+    """[A, B] bool: a_i and b_j are of one class and within ``radius`` m (xy)."""
+    return (jnp.sum((a[:, None] - b[None]) ** 2, -1) < radius ** 2) & (label_a[:, None] == label_b[None])
+
+
 def suppressed_births(outputs, state: TrackerState, candidate, committed, extend, M: int, radius: float):
     """[M] bool: fresh query i lies within ``radius`` m (xy) of a same-class track living on this
     frame (committed: its refined box; extended: its propagated box) or of a higher-scoring
     same-class candidate that no track suppressed (one pass over the pairs, as Fast NMS)."""
-    xy, labels, scores = outputs.refined_boxes[:, :2], outputs.labels, outputs.scores
-    fresh_xy, fresh_label, s = xy[:M], labels[:M], scores[:M]
-    track_xy = jnp.where(committed[:, None], xy[M:], state.box[:, :2])                      # [K, 2]
-    track_label = jnp.where(committed, labels[M:], state.label)
-
-    def near(a, b, label_a, label_b):                                                       # [A, B]
-        return (jnp.sum((a[:, None] - b[None]) ** 2, -1) < radius ** 2) & (label_a[:, None] == label_b[None])
-
-    by_track = jnp.any(near(fresh_xy, track_xy, fresh_label, track_label) & (committed | extend)[None], 1)
+    fresh_xy, fresh_label, s = outputs.refined_boxes[:M, :2], outputs.labels[:M], outputs.scores[:M]
+    track_xy, track_label = living_tracks(outputs, state, committed, M)
+    by_track = jnp.any(near(fresh_xy, track_xy, fresh_label, track_label, radius) & (committed | extend)[None], 1)
     rank = jnp.argsort(jnp.argsort(-s))                                                     # 0 = best score
     better = (rank[None] < rank[:, None]) & (candidate & ~by_track)[None]                   # [i, j]: j outranks i
-    return by_track | jnp.any(near(fresh_xy, fresh_xy, fresh_label, fresh_label) & better, 1)
+    return by_track | jnp.any(near(fresh_xy, fresh_xy, fresh_label, fresh_label, radius) & better, 1)
 
 
 def reanchor_sources(outputs, state: TrackerState, candidate, committed, extend, M: int, radius: float):
@@ -114,13 +121,11 @@ def reanchor_sources(outputs, state: TrackerState, candidate, committed, extend,
     (committed: its refined box and class; extended: its propagated box and class) and a birth
     candidate pair when they are of one class, within ``radius`` m (xy) and each other's nearest
     such partner (mutual nearest neighbours: one-to-one without an assignment solver)."""
-    xy, labels = outputs.refined_boxes[:, :2], outputs.labels
-    track_xy = jnp.where(committed[:, None], xy[M:], state.box[:, :2])                      # [K, 2]
-    track_label = jnp.where(committed, labels[M:], state.label)
-    d2 = jnp.sum((track_xy[:, None] - xy[None, :M]) ** 2, -1)                               # [K, M]
-    ok = ((d2 < radius ** 2) & (track_label[:, None] == labels[None, :M])
-          & (committed | extend)[:, None] & candidate[None])
-    d2 = jnp.where(ok, d2, jnp.inf)
+    fresh_xy = outputs.refined_boxes[:M, :2]
+    track_xy, track_label = living_tracks(outputs, state, committed, M)                     # [K, 2], [K]
+    ok = (near(track_xy, fresh_xy, track_label, outputs.labels[:M], radius)
+          & (committed | extend)[:, None] & candidate[None])                                # [K, M]
+    d2 = jnp.where(ok, jnp.sum((track_xy[:, None] - fresh_xy[None]) ** 2, -1), jnp.inf)
     best_fresh, best_track = jnp.argmin(d2, 1), jnp.argmin(d2, 0)                           # [K], [M]
     mutual = jnp.any(ok, 1) & (best_track[best_fresh] == jnp.arange(committed.shape[0]))
     return jnp.where(mutual, best_fresh, -1).astype(jnp.int32)

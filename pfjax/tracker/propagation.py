@@ -14,13 +14,12 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from pfjax import geometry
-from pfjax.models.heads import CENTRE, denormalize_centre, normalize_centre
+from pfjax.models.heads import CENTRE, denormalize_centre, normalize_centre, xy_span
 
 
 def forecast_step(cfg, state):
     """Step 1: move every slot one step along its stored forecast, then shift the forecast."""
-    pc = cfg.model.pc_range
-    span = jnp.asarray([pc[3] - pc[0], pc[4] - pc[1]], jnp.float32)
+    span = xy_span(cfg.model.pc_range)                                # [2] m
     d = state.motion[:, 0]                                            # [K, 2] metres
     box = state.box.at[:, 0:2].add(d)
     ref = state.ref.at[:, 0:2].add(d / span)

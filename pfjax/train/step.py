@@ -90,10 +90,10 @@ def frame_loss(outputs, live, slot_gt, targets, cfg, lidar2img=None):
 def jitter_track_refs(cfg, state, rng):
     """``train.track_ref_noise`` = sigma: N(0, sigma^2) metres on the xy of every live slot's
     reference point and box centre (after propagation, before the frame's forward pass)."""
+    from pfjax.models.heads import xy_span
     from pfjax.models.pftrack import fast_key
 
-    pc = cfg.model.pc_range
-    span = jnp.asarray([pc[3] - pc[0], pc[4] - pc[1]], jnp.float32)
+    span = xy_span(cfg.model.pc_range)                                                    # [2] m
     noise = cfg.train.track_ref_noise * jax.random.normal(fast_key(rng), state.ref[:, :2].shape)   # [K, 2] m
     noise = jnp.where(state.live[:, None], noise, 0.0)
     ref = state.ref.at[:, :2].set(jnp.clip(state.ref[:, :2] + noise / span, 0.0, 1.0))
@@ -109,8 +109,6 @@ def clip_loss(params, cfg, clip, rng, *, model=None):
     from pfjax.tracker import init_state, propagate
 
     model = model or _model()
-    mc = cfg.model
-
     num_frames = clip["frames"]["images"].shape[0]
 
     def body(carry, xs):
