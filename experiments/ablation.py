@@ -30,7 +30,31 @@ the f1 params its modules share (``pfjax train --init`` reads the common arrays)
     nice -n 19 python experiments/ablation.py --eval-only --steps 150 --eval-overrides record_threshold=0.3
 
 Writes experiments/results/ablation.{json,md}. Paper (nuScenes val, PF-Track-S) beside each row.
-Result: not run yet at full length (the lead runs it when the CPU is free).
+Result, 2026-12-17, 2-vCPU AMD EPYC CPU box (beside the test suite), 45 min wall (5 trainings of
+7-9 min, 8 evaluations of ~1 min), every variant 100 f3 steps (lr 2e-4, the f3 default) from the
+f1 detector of session 10 (val mAP 0.10), tracked with record_threshold 0.3 (at the released 0.4
+these models start almost no track):
+
+    B="f3:multiview_pe=False,point_sampling=True,point_sampling_layers=True,fp_tracks=8"
+    python experiments/ablation.py --base "$B" --f1 /work/runs/f1_sh/checkpoints/1200 \
+        --runs-dir /work/runs/abl100 --steps 100 --eval-overrides record_threshold=0.3
+
+| row | AMOTA | AMOTP | RECALL | MOTA | IDS | boxes | paper AMOTA / AMOTP / IDS |
+|---|---|---|---|---|---|---|---|
+| baseline | 0.000 | 1.989 | 0.052 | 0.000 | 542 | 26904 | 0.368 / 1.421 / 507 |
+| +QR | 0.000 | 1.983 | 0.062 | 0.000 | 668 | 29019 | 0.378 / 1.414 / 453 |
+| +QR+TR | 0.000 | 1.978 | 0.043 | 0.000 | 239 | 22744 | 0.380 / 1.408 / 400 |
+| +QR+TR+Ext | 0.000 | 1.976 | 0.046 | 0.000 | 248 | 22691 | 0.382 / 1.359 / 192 |
+| +Pred | 0.000 | 1.989 | 0.057 | 0.000 | 747 | 31468 | 0.374 / 1.402 / 469 |
+| +Pred+Ext | 0.000 | 1.983 | 0.063 | 0.000 | 724 | 31597 | 0.391 / 1.360 / 155 |
+| all (PF-Track) | 0.000 | 1.971 | 0.069 | 0.000 | 448 | 25629 | 0.408 / 1.343 / 166 |
+| all without Ext | 0.000 | 1.973 | 0.067 | 0.000 | 479 | 25532 | 0.391 / 1.387 / 471 |
+
+AMOTA is 0 in every row (the detector's precision is below what MOTAR needs, BENCHMARKS.md "Paper
+tables"), so the table cannot rank the modules by AMOTA. Where it agrees with the paper: the full
+model has the best AMOTP and recall, and track refinement cuts IDS the most (668 -> 239). Where
+it does not: extension changes IDS little (the paper: ~3x fewer), because these tracks do not
+follow their objects (experiments/track_drift.py) and an extended box is soon off its object.
 
 Smoke test, 2026-12-13, 2-vCPU Xeon box (shared): every run of this table trains 2 steps of
 ``tiny_f3`` + its overrides from a 2-step tiny_f1 run and evaluates end to end on a tiny world

@@ -20,7 +20,29 @@ the f1 params its modules share. "full" is shared with ablation.py.
     python experiments/attention.py --base tiny_f3 ...                     # smoke test, see ablation.py
 
 Writes experiments/results/attention.{json,md}. Paper (PF-Track-S) beside each row.
-Result: not run yet at full length (the lead runs it when the CPU is free).
+Result, 2026-12-17, 2-vCPU AMD EPYC CPU box, 31 min wall (3 trainings of 7-8 min; "full" reused
+from ablation.py), every run 100 f3 steps from the session-10 f1 detector, tracked with
+record_threshold 0.3 (see ablation.py):
+
+    B="f3:multiview_pe=False,point_sampling=True,point_sampling_layers=True,fp_tracks=8"
+    python experiments/attention.py --base "$B" --f1 /work/runs/f1_sh/checkpoints/1200 \
+        --runs-dir /work/runs/abl100 --steps 100 --eval-overrides record_threshold=0.3
+
+| row | AMOTA | AMOTP | RECALL | MOTA | IDS | boxes | paper AMOTA / AMOTP / IDS |
+|---|---|---|---|---|---|---|---|
+| both | 0.000 | 1.973 | 0.067 | 0.000 | 479 | 25532 | 0.391 / 1.387 / 471 |
+| both + Ext | 0.000 | 1.971 | 0.069 | 0.000 | 448 | 25629 | 0.408 / 1.343 / 166 |
+| cross-frame only | 0.000 | 1.982 | 0.057 | 0.000 | 462 | 25521 | 0.383 / 1.390 / 481 |
+| cross-frame only + Ext | 0.000 | 1.979 | 0.061 | 0.000 | 511 | 25561 | 0.399 / 1.352 / 155 |
+| cross-object only | 0.000 | 1.995 | 0.030 | 0.000 | 425 | 24758 | 0.385 / 1.402 / 410 |
+| cross-object only + Ext | 0.000 | 1.995 | 0.029 | 0.000 | 374 | 24680 | 0.395 / 1.373 / 171 |
+| none | 0.000 | 2.000 | 0.000 | 0.000 | 0 | 4426 | - |
+| none + Ext | 0.000 | 2.000 | 0.000 | 0.000 | 0 | 4711 | - |
+
+AMOTA is 0 in every row. As in the paper, both attentions together give the best AMOTP and
+recall, and cross-frame attention matters more than cross-object (without it recall halves). With
+neither (track refinement and the motion head still on) the model emits a sixth as many boxes
+(fewer refined scores reach 0.3) and recall is 0.
 
 Smoke test, 2026-12-13, 2-vCPU Xeon box (shared): every run of this table trains 2 steps of
 ``tiny_f3`` + its overrides from a 2-step tiny_f1 run and evaluates end to end on a tiny world
