@@ -251,3 +251,21 @@ def test_demo_end_to_end(tmp_path, shipped, monkeypatch, capsys):
     assert str(mp4) in text and str(png) in text
     marker = json.loads((out / "pfjax-demo.json").read_text())
     assert marker["status"] == "done" and marker["metrics"]["amota"] == pytest.approx(summary["amota"])
+
+
+def test_the_shipped_model_in_the_repository_loads_with_this_code(monkeypatch):
+    """pfjax/assets/model (what `pfjax demo` and `pfjax track` use by default) matches this code's
+    parameter tree (load_model_dir checks every shape) and its recorded checksum and size."""
+    import hashlib
+
+    import jax
+
+    from pfjax.tracker.run import load_model, model_dir
+
+    monkeypatch.delenv("PFJAX_MODEL_DIR", raising=False)
+    m = load_model()
+    data = (model_dir() / "params.msgpack").read_bytes()
+    assert m.info["params_sha256"] == hashlib.sha256(data).hexdigest() and m.info["params_bytes"] == len(data)
+    assert m.cfg.train.stage == "f3" and m.cfg.model.prediction and m.cfg.tracker.extension
+    count = sum(int(np.prod(np.shape(x))) for x in jax.tree.leaves(m.params))
+    assert count == m.info["param_count"]
