@@ -18,7 +18,7 @@ VAL=${VAL:-/work/worlds/val_s2}
 OUT=${OUT:-/work/results}
 V=v1.0-trainval
 F1_STEPS=${F1_STEPS:-1491}
-STAGES=${STAGES:-"f1 f3 eval tables variants"}   # also: session9, session10, session11
+STAGES=${STAGES:-"f1 f3 eval tables variants"}   # also: session9, session10, session11, session12
 mkdir -p "$OUT"
 has() { [[ " $STAGES " == *" $1 "* ]]; }
 say() { echo "[first_results $(date +%H:%M:%S)] $*"; }
@@ -100,6 +100,19 @@ if has session11; then
     python experiments/track_drift.py --results "$OUT/${name}_100.json" --dataroot "$VAL" | tee "$OUT/${name}_100_drift.txt"
   done
   python experiments/tbd_baselines.py --checkpoint "$RUNS/f1_sh/checkpoints/1200" --config "f1:$F3" --workdir "$RUNS/tbd_sh" --pftrack "$OUT/f3_sh450_bs0.0.json"
+fi
+if has session12; then
+  # Session 12 (BENCHMARKS.md "Paper tables"): the trained-variant tables at 100 f3 steps each from f1_sh step 1200,
+  # the inference-only tables on their full model, all tracked with record_threshold 0.3; then f3_sh step 450 shipped.
+  say "session 12 -> $RUNS/abl100"
+  B="f3:$F3,fp_tracks=8"
+  for t in ablation attention prediction_length; do
+    python experiments/$t.py --base "$B" --f1 "$RUNS/f1_sh/checkpoints/1200" --runs-dir "$RUNS/abl100" --steps 100 --eval-overrides record_threshold=0.3
+  done
+  for t in forecasting extension_sweep; do
+    python experiments/$t.py --checkpoint "$RUNS/abl100/full/checkpoints/100" --config ":record_threshold=0.3" --dataroot "$VAL"
+  done
+  python experiments/ship_model.py --checkpoint "$RUNS/f3_sh/checkpoints/450" --config "f3:$F3,fp_tracks=8,lr=5e-5,record_threshold=0.3" --out pfjax/assets/model
 fi
 # tracker.record_threshold tuned on the training world's 4 val scenes (experiments/record_threshold.py), used by every later row.
 tuned() { python -c "import json; print(json.load(open('experiments/results/record_threshold.json'))['meta']['chosen'])"; }
