@@ -14,7 +14,26 @@ the fut_len=8 run is the full model (run "full", shared with ablation.py and att
 (the tiny config has fut_len 4: its smoke test trains fut_len 2 / 3 / 4 instead: ``--tiny``.)
 
 Writes experiments/results/prediction_length.{json,md}. Paper (PF-Track-S) beside each row.
-Result: not run yet at full length (the lead runs it when the CPU is free).
+Result, 2026-12-17, 2-vCPU AMD EPYC CPU box, 25 min wall (2 trainings of ~8 min; "full" reused
+from ablation.py), every run 100 f3 steps from the session-10 f1 detector, tracked with
+record_threshold 0.3 (see ablation.py):
+
+    B="f3:multiview_pe=False,point_sampling=True,point_sampling_layers=True,fp_tracks=8"
+    python experiments/prediction_length.py --base "$B" --f1 /work/runs/f1_sh/checkpoints/1200 \
+        --runs-dir /work/runs/abl100 --steps 100 --eval-overrides record_threshold=0.3
+
+| row | AMOTA | AMOTP | RECALL | MOTA | IDS | boxes | paper AMOTA / AMOTP / IDS |
+|---|---|---|---|---|---|---|---|
+| 2 s | 0.000 | 1.975 | 0.047 | 0.000 | 277 | 21578 | 0.392 / 1.376 / 604 |
+| 2 s + Ext | 0.000 | 1.975 | 0.047 | 0.000 | 271 | 21823 | 0.402 / 1.342 / 217 |
+| 3 s | 0.000 | 1.975 | 0.064 | 0.000 | 472 | 23583 | 0.392 / 1.372 / 540 |
+| 3 s + Ext | 0.000 | 1.974 | 0.049 | 0.000 | 326 | 22909 | 0.402 / 1.340 / 208 |
+| 4 s | 0.000 | 1.973 | 0.067 | 0.000 | 479 | 25532 | 0.391 / 1.387 / 471 |
+| 4 s + Ext | 0.000 | 1.971 | 0.069 | 0.000 | 448 | 25629 | 0.408 / 1.343 / 166 |
+
+AMOTA is 0 in every row. As in the paper, 4 s gives the best AMOTP and recall. IDS grow with
+the length here (271 -> 448 with extension) where the paper's fall (217 -> 166): the shorter
+runs also have a shorter max_age (3 / 5 / 7), so their tracks die sooner and fewer switch ids.
 
 Smoke test, 2026-12-13, 2-vCPU Xeon box (shared): every run of this table trains 2 steps of
 ``tiny_f3`` + its overrides from a 2-step tiny_f1 run and evaluates end to end on a tiny world
