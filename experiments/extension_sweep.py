@@ -16,27 +16,30 @@ appendix picks 4 frames (2.0 s) for the small-res model, the released code 7 (PF
 
 Writes experiments/results/extension_sweep.{json,md}.
 
-Result, 2026-12-13, 2-vCPU Intel Xeon CPU box (shared with a training run), 37 min wall: the stage-f1
-DETECTOR at step 1389 (/work/runs/f1_q150 step 1389, the first recipe: 150 queries, no auxiliary head; f1 never trained tracking, and its
-refined scores never reach 0.4 -- max 0.356 -- so with the default record_threshold nothing is born
-and every row is empty; this run lowers it):
+Result, 2026-12-17, 2-vCPU AMD EPYC CPU box, 11 min wall: the paper tables' full model (100 f3
+steps from the session-10 f1 detector, experiments/ablation.py), record_threshold 0.3:
 
-    nice -n 19 python experiments/extension_sweep.py --checkpoint /work/runs/f1_q150/checkpoints/1389 --config "f1:aux_2d=False,num_queries=150,multiview_pe=False,record_threshold=0.3"
+    python experiments/extension_sweep.py --checkpoint /work/runs/abl100/full/checkpoints/100 \
+        --config ":record_threshold=0.3" --dataroot /work/worlds/val_s2
 
 | setting | max extended frames | AMOTA | AMOTP | RECALL | MOTA | IDS | boxes |
 |---|---|---|---|---|---|---|---|
-| max_age=0 | 0 | 0.000 | 2.000 | 0.000 | 0.000 | 0 | 28225 |
-| max_age=1 | 0 | 0.000 | 2.000 | 0.000 | 0.000 | 0 | 28225 |
-| max_age=2 | 1 | 0.000 | 1.995 | 0.036 | 0.000 | 535 | 24578 |
-| max_age=3 | 2 | 0.000 | 1.993 | 0.033 | 0.000 | 359 | 21884 |
-| max_age=4 | 3 | 0.000 | 1.990 | 0.033 | 0.000 | 255 | 20035 |
-| max_age=5 | 4 | 0.000 | 1.990 | 0.031 | 0.000 | 195 | 18941 |
-| max_age=6 | 5 | 0.000 | 1.988 | 0.034 | 0.000 | 182 | 18643 |
-| max_age=7 | 6 | 0.000 | 1.990 | 0.029 | 0.000 | 139 | 18029 |
-| extension=False | 0 | 0.000 | 2.000 | 0.000 | 0.000 | 0 | 27371 |
+| max_age=0 | 0 | 0.000 | 1.974 | 0.067 | 0.000 | 476 | 22574 |
+| max_age=1 | 0 | 0.000 | 1.974 | 0.067 | 0.000 | 476 | 22574 |
+| max_age=2 | 1 | 0.000 | 1.974 | 0.067 | 0.000 | 460 | 24269 |
+| max_age=3 | 2 | 0.000 | 1.974 | 0.067 | 0.000 | 463 | 25034 |
+| max_age=4 | 3 | 0.000 | 1.974 | 0.068 | 0.000 | 450 | 25380 |
+| max_age=5 | 4 | 0.000 | 1.971 | 0.070 | 0.000 | 469 | 25626 |
+| max_age=6 | 5 | 0.000 | 1.974 | 0.067 | 0.000 | 447 | 25633 |
+| max_age=7 | 6 | 0.000 | 1.971 | 0.069 | 0.000 | 448 | 25629 |
+| extension=False | 0 | 0.000 | 1.973 | 0.067 | 0.000 | 479 | 25532 |
 
-AMOTA is 0 everywhere (a detector, not a tracker); IDS falls monotonically with the extension
-length as in the paper. max_age 0 and 1 are identical, as they must be. Rerun on /work/runs/f3_q500.
+AMOTA is 0 in every row. IDS fall with the extension length as in the paper's figure, but by 6%
+(476 -> 448) where the paper's fall ~3x: an extended box walks along a forecast no better than a
+~0 velocity (experiments/forecasting.py) and is off its object within a few frames, so the object
+is re-born under a new id. (2026-12-13, the f1 detector f1_q150 step 1389 tracked at record
+threshold 0.3, a model that never trained tracking: IDS 535 -> 139 over max_age 2 -> 7, recall
+0.03.)
 """
 import sys
 from pathlib import Path

@@ -18,20 +18,30 @@
 
 Writes experiments/results/forecasting.{json,md}.
 
-Result, 2026-12-14, 2-vCPU Intel Xeon CPU box (beside a training run; ~10 min of its own CPU time),
-the shipped interim model f3_ps3 (f3 150 steps from f1_ps3 step 3000), record_threshold 0.4:
+Result, 2026-12-17, 2-vCPU AMD EPYC CPU box, 9 min wall: the paper tables' full model (100 f3
+steps from the session-10 f1 detector, experiments/ablation.py), record_threshold 0.3:
 
-    nice -n 19 python experiments/forecasting.py --checkpoint /work/runs/f3_ps3
+    python experiments/forecasting.py --checkpoint /work/runs/abl100/full/checkpoints/100 \
+        --config ":record_threshold=0.3" --dataroot /work/worlds/val_s2
 
 | method | ADE | FDE | miss rate (FDE > 2 m) | pairs | paper ADE | paper FDE |
 |---|---|---|---|---|---|---|
-| PF-Track (learned forecasts) | 2.479 | 3.687 | 0.500 | 192 | 1.880 | 2.380 |
-| constant velocity (same pairs) | 2.476 | 3.675 | 0.453 | 192 | 2.100 | 2.640 |
-| prediction=False at inference (its own pairs) | 2.474 | 3.673 | 0.453 | 192 | - | - |
+| PF-Track (learned forecasts) | 2.816 | 4.476 | 0.546 | 1715 | 1.880 | 2.380 |
+| constant velocity (same pairs) | 2.823 | 4.455 | 0.526 | 1715 | 2.100 | 2.640 |
+| prediction=False at inference (its own pairs) | 2.861 | 4.522 | 0.523 | 1714 | - | - |
 
-Tracking: AMOTA 0.000, recall 0.000 in all four settings (1004-1106 boxes). The learned forecasts
-are no better than constant velocity (paper: 11% better ADE): 150 f3 steps have not taught the
-motion head more than the decoded velocity, and the 192 true-positive pairs are few.
+| setting | AMOTA | AMOTP | RECALL | MOTA | IDS | boxes | paper AMOTA / IDS |
+|---|---|---|---|---|---|---|---|
+| learned motion head, extension | 0.000 | 1.971 | 0.069 | 0.000 | 448 | 25629 | 0.408 / 166 |
+| learned motion head, no extension | 0.000 | 1.973 | 0.067 | 0.000 | 479 | 25532 | 0.391 / 471 |
+| velocity propagation, extension | 0.000 | 1.974 | 0.065 | 0.000 | 407 | 25681 | 0.382 / 192 |
+| velocity propagation, no extension | 0.000 | 1.974 | 0.066 | 0.000 | 447 | 25396 | 0.374 / 478 |
+
+The learned forecasts equal constant velocity (ADE 2.816 against 2.823; the paper: 1.88 against
+2.10). On f3_sh step 450, the shipped model, experiments/track_drift.py measured why: the tracks'
+decoded speed is 0.01 m/s against their pedestrians' 0.98 m/s, and the learned forecasts do no
+better than that velocity (BENCHMARKS.md "Session 11"). (2026-12-14, the shipped f3_ps3 at record_threshold 0.4: ADE 2.479
+against 2.476 on 192 pairs.)
 """
 import sys
 from pathlib import Path
