@@ -44,9 +44,14 @@ def _workdir_of(path: Path) -> Path | None:
 
 
 def provenance(path: Path, depth: int = 0) -> dict:
-    """What is known about the training run behind ``path`` (a workdir / checkpoint)."""
+    """What is known about the training run behind ``path`` (a workdir / checkpoint, or a shipped-model
+    folder: then the training it recorded, with its checksum to tell which model it was)."""
+    from pfjax.models.export import is_model_dir, read_model_info
     from pfjax.train.checkpoint import _params_dir
 
+    if is_model_dir(path):
+        info = read_model_info(path)
+        return dict(info.get("training") or {}, shipped_as=str(path), params_sha256=info.get("params_sha256"))
     out = {}
     try:
         out["step"] = int(_params_dir(path).parent.name)

@@ -147,6 +147,9 @@ def test_load_model_resolution(tmp_path, shipped, monkeypatch):
     m2 = load_model(tmp_path / "ship")
     assert m2.info["note"] == "test" and m2.cfg.name == "tiny"
     assert all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(params), jax.tree.leaves(m2.params)))
+    # a run initialised from a shipped folder keeps that folder's recorded lineage
+    assert ship.provenance(tmp_path / "ship") == dict(m2.info["training"], shipped_as=str(tmp_path / "ship"),
+                                                     params_sha256=m2.info["params_sha256"])
     assert ship.main(["--checkpoint", str(tmp_path / "run"), "--config", "cpu_default", "--out",
                       str(tmp_path / "ship2")]) == 2
 
