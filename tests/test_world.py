@@ -10,6 +10,8 @@ import pytest
 from pfjax.classes import CAMERAS, TRACKING_CLASSES, category_to_detection_name
 
 SPLITS = json.loads((Path(__file__).parents[1] / "pfjax" / "world" / "nuscenes_splits.json").read_text())
+# sha256 (first 16 hex) of build_scene(3, "val", 1, ..., samples=6)'s arrays, written before the easy tier changed
+DEFAULT_DIGEST, HARD_DIGEST = "1c396df5018a614a", "a36e2054c04f119d"
 
 
 def _tables(root):
@@ -250,7 +252,63 @@ def test_devkit_loads_world_and_scores_gt_at_amota_1(tiny_world, tmp_path):
 def test_difficulty_knob_scales_density_occluders_and_range():
     from pfjax.world import build_scene
 
-    easy, hard = (build_scene(0, "train", 0, "scene-0001", samples=4, difficulty=d) for d in ("easy", "hard"))
-    assert len(hard.category) > 1.5 * len(easy.category)
-    assert len(hard.occ_center) > len(easy.occ_center)
-    assert hard.annotation_range > easy.annotation_range and hard.style["haze"] < easy.style["haze"]
+    easy, default, hard = (build_scene(0, "train", 0, "scene-0001", samples=4, difficulty=d)
+                           for d in ("easy", "default", "hard"))
+    assert len(hard.category) > 1.15 * len(default.category)
+    assert len(hard.occ_center) > len(default.occ_center) > len(easy.occ_center)
+    assert hard.annotation_range > default.annotation_range > easy.annotation_range
+    assert hard.style["haze"] < default.style["haze"] < easy.style["haze"] == np.inf
+
+
+def test_default_and_hard_scenarios_unchanged():
+    """The easy tier's detection aids leave default and hard as they were (pinned digests of the
+    scenario arrays, so earlier benchmark numbers stay comparable)."""
+    from pfjax.world import build_scene
+
+    digests = {}
+    for d in ("default", "hard"):
+        sc = build_scene(3, "val", 1, "scene-0003", samples=6, difficulty=d)
+        assert sc.draw_range is None and not sc.style["front_marks"]
+        h = hashlib.sha256()
+        for a in (sc.center, sc.yaw, sc.wlh, sc.color, sc.occ_center, sc.occ_wlh, sc.ego_xy, np.array(sc.category)):
+            h.update(np.ascontiguousarray(np.round(a, 6) if a.dtype.kind == "f" else a).tobytes())
+        digests[d] = h.hexdigest()[:16]
+    assert digests == {"default": DEFAULT_DIGEST, "hard": HARD_DIGEST}, digests
+
+
+def test_easy_tier_eases_detection():
+    """Class-coded colours, front marks, objects drawn only within their class range."""
+    from pfjax.classes import CLASS_RANGE, category_to_detection_name
+    from pfjax.world import build_scene, render_view
+    from pfjax.world.scenario import CLASS_COLOURS
+
+    sc = build_scene(0, "val", 0, "scene-0003", samples=4, difficulty="easy", resolution=(320, 180))
+    assert sc.style["front_marks"] and np.isfinite(sc.style["sun"]).all()
+    families = {c: np.asarray(v, float) for c, v in CLASS_COLOURS.items()}
+    for cat, col in zip(sc.category, sc.color):   # each object's colour is nearest its own class's family
+        nearest = min(families, key=lambda c: np.min(np.linalg.norm(families[c] - col, axis=1)))
+        assert nearest == cat, (cat, col)
+    assert np.array_equal(sc.draw_range, [CLASS_RANGE[category_to_detection_name(c)] for c in sc.category])
+    dist = np.hypot(*(sc.center[2, :, :2] - sc.ego_xy[2]).T)
+    far = np.flatnonzero(dist > sc.draw_range)
+    assert len(far) > 5
+    drawn = set()
+    for ch in ("CAM_FRONT", "CAM_BACK", "CAM_FRONT_LEFT", "CAM_BACK_RIGHT"):
+        drawn |= set((np.flatnonzero(render_view(sc, 2, ch)["visible_px"]) + 0).tolist())
+    assert drawn and not drawn & set(far.tolist())
+
+
+def test_easy_tier_keeps_the_tracking_problem(tmp_path):
+    """The easy tier still asks for tracking (issue: all 7 classes, >= 15 scored boxes per keyframe,
+    >= 25% of vehicles moving, walking and crossing pedestrians, occlusion episodes, ego stops and turns)."""
+    from pfjax.world import generate
+    from pfjax.world.stats import world_stats
+
+    generate(tmp_path, scenes=0, val_scenes=3, samples=24, seed=7, resolution=(160, 90), difficulty="easy",
+             progress=False)
+    st = world_stats(tmp_path, "v1.0-trainval", "val")
+    assert st["missing_tracking_classes"] == [], st
+    assert st["boxes_per_keyframe"] >= 15 and st["min_boxes_per_keyframe"] >= 10, st
+    assert st["moving_vehicle_fraction"] >= 0.25 and st["walking_pedestrian_fraction"] > 0.2, st
+    assert st["crossing_pedestrians"] >= 1 and st["occlusion_episodes"] >= 3, st
+    assert st["scenes_with_ego_stop"] >= 1 and st["scenes_with_ego_turn"] >= 1, st

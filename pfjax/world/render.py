@@ -47,6 +47,11 @@ _PED = [(f, 0, 1, .55, 1, None) for f in range(4)] + [(0, .15, .85, 0, .13, SKIN
                                                      (2, 0, 1, 0, .13, SKIN), (3, 0, 1, 0, .13, SKIN), (4, 0, 1, 0, 1, HAIR)]
 _BARRIER = [(f, u, u + .25, .1, .5, WHITE) for f in (0, 1) for u in (0.0, 0.5)]
 _CONE = [(f, 0, 1, .35, .5, WHITE) for f in range(4)]
+# easy tier (scene.style["front_marks"]): a bright panel low on every object's front face and a dark
+# one on its back, so heading (and a walker's direction) reads from one frame.
+FRONT, BACK = (120, 245, 255), (20, 20, 20)
+_MARKS = [(0, .1, .9, .6, .9, FRONT), (1, .1, .9, .6, .9, BACK)]
+_PED_MARKS = [(0, .15, .85, .2, .5, FRONT), (1, .15, .85, .2, .5, BACK)]
 DETAILS = {"vehicle.car": _CAR, "vehicle.truck": _TRUCK, "vehicle.construction": _TRUCK, "vehicle.bus.rigid": _BUS, "vehicle.trailer": _TRAILER,
            "vehicle.motorcycle": _CYCLE, "vehicle.bicycle": _CYCLE, "human.pedestrian.adult": _PED,
            "movable_object.barrier": _BARRIER, "movable_object.trafficcone": _CONE}
@@ -129,6 +134,8 @@ def _frame_geometry(scene, frame):
         groups.setdefault((cat, bool(rider[i])), []).append(i)
     for (cat, with_rider), members in groups.items():
         details = DETAILS.get(cat, []) + (_RIDER if with_rider and cat in ("vehicle.bicycle", "vehicle.motorcycle") else [])
+        if scene.style.get("front_marks"):
+            details = details + (_PED_MARKS if cat == "human.pedestrian.adult" else _MARKS)
         if not details:
             continue
         members = np.array(members)
@@ -201,6 +208,8 @@ def render_view(scene, frame: int, channel: str, resolution=None) -> dict:
     half = wlh[:, [1, 0, 2]] / 2
     dist = np.linalg.norm(local - np.clip(local, -half, half), axis=1)  # camera to nearest box point
     in_view &= dist < np.where(np.arange(len(dist)) < n_obj, 130.0, 250.0)
+    if scene.draw_range is not None:  # easy tier: objects only within their class's evaluation range
+        in_view[:n_obj] &= np.hypot(*(centers[:n_obj, :2] - scene.ego_xy[frame]).T) < scene.draw_range
     face_c = cam_c[:, FACES].mean(2)  # [B, 5, 3]
     normal_c = geo["normals"] @ w2c[:3, :3].T
     front = (np.einsum("bfi,bfi->bf", normal_c, face_c) < 0) & in_view[:, None]

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from pfjax.classes import CLASS_RANGE, category_to_detection_name
 from pfjax.world import road as R
 from pfjax.world.cameras import make_rig
 
@@ -29,8 +30,31 @@ SIZES = {
     "human.pedestrian.adult": (0.67, 0.73, 1.77), "movable_object.barrier": (2.53, 0.50, 0.98),
     "movable_object.trafficcone": (0.41, 0.41, 1.07), "vehicle.construction": (2.85, 6.37, 3.19),
 }
-# difficulty -> (object density, occluder density, annotation range (m), haze distance (m))
-DIFFICULTY = {"easy": (0.6, 0.5, 50.0, np.inf), "default": (1.0, 1.0, 60.0, 350.0), "hard": (1.5, 1.6, 70.0, 130.0)}
+
+
+@dataclass(frozen=True)
+class Tier:
+    """A difficulty tier. ``default`` and ``hard`` use only the first four fields (their worlds
+    stay byte-identical across versions); the rest make detection easier in ``easy`` while the
+    tracking problem (traffic, walkers, crossings, occlusion, ego turns and stops) stays."""
+    density: float                     # object density (traffic gaps, walkers, parked cars)
+    occluders: float                   # wall / building density
+    annotation_range: float            # m: objects annotated within this distance of the ego
+    haze: float                        # m: haze distance (inf: none)
+    class_colours: bool = False        # one colour family per class (CLASS_COLOURS): class readable from colour
+    front_marks: bool = False          # a bright panel on every object's front face, a dark one on its back
+    class_range_only: bool = False     # objects drawn only within their class's evaluation range of the ego
+    building_height: tuple = (5.0, 25.0)
+    building_presence: float = 0.9
+    contrast: bool = False             # darker road, brighter sidewalk
+
+
+DIFFICULTY = {
+    "easy": Tier(0.9, 0.5, 50.0, np.inf, class_colours=True, front_marks=True, class_range_only=True,
+                 building_height=(3.0, 7.0), building_presence=0.6, contrast=True),
+    "default": Tier(1.0, 1.0, 60.0, 350.0),
+    "hard": Tier(1.5, 1.6, 70.0, 130.0),
+}
 PALETTE = {  # BGR base colours
     "vehicle.car": [(230, 230, 230), (185, 185, 190), (35, 35, 38), (40, 40, 175), (150, 75, 30),
                     (105, 105, 110), (60, 110, 60), (40, 160, 210), (90, 60, 120)],
@@ -44,6 +68,19 @@ PALETTE = {  # BGR base colours
     "movable_object.barrier": [(40, 110, 240), (230, 230, 230)],
     "movable_object.trafficcone": [(30, 110, 250)],
     "vehicle.construction": [(20, 170, 240), (30, 120, 230), (40, 200, 220)],
+}
+# easy tier: one saturated colour family per class (BGR), none of them road, sidewalk or ground grey.
+CLASS_COLOURS = {
+    "vehicle.car": [(200, 90, 30), (230, 130, 60), (170, 60, 20)],                 # blue
+    "vehicle.truck": [(30, 70, 130), (40, 90, 150)],                               # brown
+    "vehicle.bus.rigid": [(40, 40, 210), (60, 50, 230)],                           # red
+    "vehicle.trailer": [(120, 30, 60), (135, 40, 75)],                             # dark purple
+    "vehicle.motorcycle": [(210, 200, 40), (230, 220, 60)],                        # cyan
+    "vehicle.bicycle": [(50, 180, 60), (70, 200, 80)],                             # green
+    "human.pedestrian.adult": [(200, 40, 255), (215, 70, 255)],                    # pink
+    "movable_object.barrier": [(235, 235, 235)],                                   # white
+    "movable_object.trafficcone": [(30, 110, 250)],                                # orange
+    "vehicle.construction": [(20, 200, 230)],                                      # yellow
 }
 
 
@@ -73,19 +110,20 @@ class Scene:
     style: dict = field(default_factory=dict)
     annotation_range: float = 60.0
     resolution: tuple = (800, 450)  # the written image size the rig's intrinsics are for
+    draw_range: np.ndarray | None = None  # [N] m: object drawn only within this distance of the ego (None: always)
 
 
 class _Agents:
     """Accumulates agents in road coordinates: s, d, yaw relative to the road heading [T] each."""
 
-    def __init__(self, rng, T):
-        self.rng, self.T, self.rows = rng, T, []
+    def __init__(self, rng, T, palette=PALETTE):
+        self.rng, self.T, self.rows, self.palette = rng, T, [], palette
 
     def add(self, category, s, d, rel_yaw, attr, wlh=None):
         T = self.T
         base = np.asarray(SIZES[category])
         wlh = base * self.rng.uniform(0.9, 1.1, 3) if wlh is None else np.asarray(wlh)
-        colours = PALETTE[category]
+        colours = self.palette[category]
         c = np.asarray(colours[self.rng.integers(len(colours))], float) * self.rng.uniform(0.85, 1.12)
         c = np.clip(c + self.rng.normal(0, 8, 3), 0, 255)
         arr = lambda v, dt=float: np.broadcast_to(np.asarray(v, dtype=dt), (T,)).copy()
@@ -214,7 +252,8 @@ def _walker(rng, T, s0, d0, direction, always_stand=False):
 
 def build_scene(seed: int, split: str, index: int, name: str, samples: int = 40,
                 difficulty: str = "default", resolution=(800, 450)) -> Scene:
-    density, occ_density, ann_range, haze = DIFFICULTY[difficulty]
+    tier = DIFFICULTY[difficulty]
+    density = tier.density
     rng = np.random.default_rng([seed, 0 if split == "train" else 1, index])
     T = samples
     times = np.arange(T) * FRAME_DT
@@ -228,7 +267,7 @@ def build_scene(seed: int, split: str, index: int, name: str, samples: int = 40,
         lights.append((s_ego0 + rng.uniform(25, 60), t0, t0 + rng.uniform(14, 19)))
     t0 = rng.uniform(6, 14)
     lights.append(((lights[0][0] if lights else s_ego0) + rng.uniform(100, 170), t0, t0 + rng.uniform(14, 18)))
-    agents = _Agents(rng, T)
+    agents = _Agents(rng, T, CLASS_COLOURS if tier.class_colours else PALETTE)
     ego_s = _idm_traffic(rng, agents, T, s_ego0, length - 10, density, lights)
     lo, hi = s_ego0 - 80, ego_s[-1] + 100
     # pedestrians on both sidewalks, and crossing at the lights while they are red.
@@ -275,7 +314,7 @@ def build_scene(seed: int, split: str, index: int, name: str, samples: int = 40,
         for _ in range(rng.poisson(3 * density)):
             agents.add("vehicle.bicycle", rng.uniform(lo, hi), side * 12.75, rng.choice([0, np.pi]) + rng.normal(0, 0.05),
                        "cycle.without_rider")  # parked along the building line, clear of walkers
-    occ = _occluders(rng, road, lo - 60, hi + 80, occ_density)
+    occ = _occluders(rng, road, lo - 60, hi + 80, tier)
     # road -> global coordinates.
     cats = [r[0] for r in agents.rows]
     s = np.stack([r[3] for r in agents.rows], 1)
@@ -285,24 +324,27 @@ def build_scene(seed: int, split: str, index: int, name: str, samples: int = 40,
     center = np.stack([x, y, np.broadcast_to(wlh[:, 2] / 2, x.shape)], -1)
     yaw = np.angle(np.exp(1j * (heading + np.stack([r[5] for r in agents.rows], 1))))
     ex, ey, eh = road.frame(ego_s - 1.3, np.full(T, R.LANES[0][0]))
-    style = _style(rng, haze)
+    style = _style(rng, tier)
+    draw_range = None
+    if tier.class_range_only:
+        draw_range = np.array([CLASS_RANGE[category_to_detection_name(c)] for c in cats], float)
     return Scene(name=name, split=split, index=index, seed=seed, difficulty=difficulty, times=times,
                  ego_xy=np.stack([ex, ey], -1), ego_yaw=eh, category=cats, wlh=wlh,
                  color=np.stack([r[2] for r in agents.rows]), center=center, yaw=yaw,
                  attribute=np.stack([r[6] for r in agents.rows], 1), road=road, map_size=map_size,
-                 rig=make_rig(rng, resolution), style=style, annotation_range=ann_range,
-                 resolution=(int(resolution[0]), int(resolution[1])), **occ)
+                 rig=make_rig(rng, resolution), style=style, annotation_range=tier.annotation_range,
+                 resolution=(int(resolution[0]), int(resolution[1])), draw_range=draw_range, **occ)
 
 
-def _occluders(rng, road, lo, hi, density):
+def _occluders(rng, road, lo, hi, tier):
     """Buildings (|d| >= 14 m) and walls (|d| = 9.7 m) as static boxes; chords kept off the sidewalk."""
-    rows = []
+    rows, density = [], tier.occluders
     for side in (-1, 1):
         for kind in ("building", "wall"):
             cursor = lo + rng.uniform(0, 20)
             while cursor < hi:
                 if kind == "building":
-                    seg, gap, present = rng.uniform(12, 45), rng.uniform(4, 30) / density, rng.random() < 0.9
+                    seg, gap, present = rng.uniform(12, 45), rng.uniform(4, 30) / density, rng.random() < tier.building_presence
                 else:
                     seg, gap, present = rng.uniform(5, 14), rng.uniform(10, 45) / density, rng.random() < 0.35 * density
                 kappa = road.max_curvature(cursor, cursor + seg)
@@ -310,7 +352,7 @@ def _occluders(rng, road, lo, hi, density):
                 if present and seg > 2:
                     depth = rng.uniform(10, 25) if kind == "building" else 0.3
                     d_in = (R.BUILDING_D + rng.uniform(0, 4)) if kind == "building" else R.WALL_D - 0.15
-                    h = rng.uniform(5, 25) if kind == "building" else rng.uniform(1.2, 2.5)
+                    h = rng.uniform(*tier.building_height) if kind == "building" else rng.uniform(1.2, 2.5)
                     x, y, hd = road.frame(cursor + seg / 2, side * (d_in + depth / 2))
                     if kind == "building":
                         c = np.asarray([(150, 160, 170), (120, 130, 150), (90, 100, 110), (170, 190, 200),
@@ -323,16 +365,18 @@ def _occluders(rng, road, lo, hi, density):
                 occ_yaw=np.array([r[2] for r in rows]), occ_color=np.array([r[3] for r in rows]))
 
 
-def _style(rng, haze):
-    """Per-scene lighting and palette: sky, ground, road, sun, noise, haze."""
+def _style(rng, tier):
+    """Per-scene lighting and palette: sky, ground, road, sun, noise, haze (and the easy tier's
+    front marks, read by the renderer)."""
+    road, sidewalk = ((45, 60), (175, 200)) if tier.contrast else ((70, 100), (140, 175))
     sun_az, sun_el = rng.uniform(-np.pi, np.pi), rng.uniform(0.3, 1.2)
     sky = np.array([rng.uniform(170, 235), rng.uniform(140, 200), rng.uniform(100, 170)])
     return dict(
         sky_top=sky * rng.uniform(0.75, 0.9), sky_bottom=np.minimum(sky * 1.12, 255),
         ground=np.array([rng.uniform(60, 90), rng.uniform(100, 130), rng.uniform(90, 115)]),
-        road=np.full(3, rng.uniform(70, 100)), parking=np.full(3, rng.uniform(90, 115)),
-        sidewalk=np.full(3, rng.uniform(140, 175)), marking=np.array([230.0, 235, 235]),
+        road=np.full(3, rng.uniform(*road)), parking=np.full(3, rng.uniform(90, 115)),
+        sidewalk=np.full(3, rng.uniform(*sidewalk)), marking=np.array([230.0, 235, 235]),
         sun=np.array([np.cos(sun_az) * np.cos(sun_el), np.sin(sun_az) * np.cos(sun_el), np.sin(sun_el)]),
-        ambient=rng.uniform(0.45, 0.65), noise=rng.uniform(1.5, 4.0), haze=haze,
-        exposure=rng.uniform(0.85, 1.1),
+        ambient=rng.uniform(0.45, 0.65), noise=rng.uniform(1.5, 4.0), haze=tier.haze,
+        exposure=rng.uniform(0.85, 1.1), front_marks=tier.front_marks,
     )
