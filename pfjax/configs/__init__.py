@@ -151,6 +151,32 @@ def f5() -> Config:
     return cfg.replace(model=cfg.model.replace(hist_len=5))
 
 
+# The shipped model's options beyond the paper (pfjax options, off in paper_s / paper_f; measured in
+# BENCHMARKS.md): the 3-D position embedding alone on the keys, and DETR3D-style point sampling under
+# every query's reference point and under every decoder layer's boxes.
+SHIPPED_OPTIONS = dict(multiview_pe=False, point_sampling=True, point_sampling_layers=True)
+
+
+def _gpu_stage(stage: str, **train) -> Config:
+    cfg = _stage(cpu_default, stage, resize_range=(1.0, 1.1), gt_capacity=128, keep_checkpoints=2, **train)
+    return cfg.replace(name=f"gpu_{stage}", model=cfg.model.replace(**SHIPPED_OPTIONS))
+
+
+def gpu_f1() -> Config:
+    """Stage f1 on one GPU (experiments/train_gpu.py): the cpu_default model with SHIPPED_OPTIONS, so the
+    trained model tracks on the CPU as the shipped one does; B=16, lr 4e-4 (warmup 100), backbone at the
+    full lr (from scratch). train_gpu.py sets total_steps from the step time it measures."""
+    return _gpu_stage("f1", batch_size=16, total_steps=3000, lr=4e-4, warmup_steps=100, backbone_lr_mult=1.0,
+                      checkpoint_every=500, log_every=10)
+
+
+def gpu_f3() -> Config:
+    """Stage f3 on one GPU, --init a gpu_f1 run: B=8 3-frame clips, lr 2e-4 (warmup 50), backbone lr x0.1
+    (the released recipe); total_steps set by experiments/train_gpu.py."""
+    return _gpu_stage("f3", batch_size=8, total_steps=1000, lr=2e-4, warmup_steps=50, checkpoint_every=250,
+                      log_every=10)
+
+
 def _tiny_train(stage: str) -> Config:
     # optax's jitted Hungarian: on 16 x 16 costs it is ~2x faster than the host callbacks of
     # "hungarian_host" (the default, for the CPU default's 500 x 128 costs; BENCHMARKS.md "Session 8").
@@ -189,7 +215,7 @@ def paper_s_f3() -> Config:
                   gridmask_prob=0.7, gt_capacity=128, checkpoint_every=1000)
 
 
-CONFIGS.update(f0=f0, f1=f1, f3=f3, f5=f5, tiny_f0=tiny_f0, tiny_f1=tiny_f1, tiny_f3=tiny_f3, paper_s_f1=paper_s_f1, paper_s_f3=paper_s_f3)
+CONFIGS.update(f0=f0, f1=f1, f3=f3, f5=f5, gpu_f1=gpu_f1, gpu_f3=gpu_f3, tiny_f0=tiny_f0, tiny_f1=tiny_f1, tiny_f3=tiny_f3, paper_s_f1=paper_s_f1, paper_s_f3=paper_s_f3)
 
 def override(cfg: Config, **kw) -> Config:
     """Set fields by name in whichever section (tracker, model, backbone, train, top) has them."""
