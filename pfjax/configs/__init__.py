@@ -4,6 +4,7 @@
 name           what it is for
 =============  ===========================================================================
 tiny           tests: 2 cameras at 64x32, C=32, 16 queries, 12 slots; traces/runs in seconds
+tiny_released  tests of pfjax convert: tiny in the released architecture, scaled-down VoVNet
 cpu_default    the model trainable on this 2-core CPU in a few hours (see its docstring)
 paper_s        PF-Track-S: 800x320, VoVNetV2-99, 500 queries, 256-d, 6 decoder layers
 paper_f        PF-Track-F: 1600x640, otherwise paper_s (max_age 6, PFTRACK.md §4)
@@ -34,6 +35,17 @@ def tiny() -> Config:
         ),
         tracker=TrackerConfig(num_slots=12, max_age=3, max_outputs=150),
     )
+
+
+def tiny_released() -> Config:
+    """Tests of pfjax.convert: the tiny model in the released architecture (RELEASED_OPTIONS, defined below) with
+    a scaled-down VoVNet (2 conv layers per OSA block, widths 8-32), so a checkpoint of the released key layout
+    converts and tracks in seconds."""
+    cfg = tiny()
+    return cfg.replace(name="tiny_released", model=cfg.model.replace(
+        **RELEASED_OPTIONS, motion_dim=0, backbone=BackboneConfig(name="vovnet99", out_channels=32, vovnet_stem=(8, 8, 16),
+                                                    vovnet_conv=(8, 8, 8, 8), vovnet_out=(16, 16, 24, 32),
+                                                    vovnet_blocks=(1, 1, 2, 1), vovnet_layers=2)))
 
 
 def cpu_default() -> Config:
@@ -69,14 +81,21 @@ def cpu_default() -> Config:
     )
 
 
+# The released architecture, weight for weight (docs/CONVERT.md: `pfjax convert` loads the released
+# checkpoints into paper_s / paper_f): learned detection query features, PE pixel grid at column * stride,
+# and the released layout of the past / future reasoning transformers.
+RELEASED_OPTIONS = dict(query_feat="learned", pe_pixel_offset=0.0, reasoning_layers="released")
+
+
 def paper_s() -> Config:
-    """PF-Track-S (paper Tab. 1 small-res): 800x320, VoVNetV2-99 + C4/C5 FPN, 500 queries."""
+    """PF-Track-S (paper Tab. 1 small-res): 800x320, VoVNetV2-99 + C4/C5 FPN, 500 queries; the released
+    model's architecture (RELEASED_OPTIONS), so its checkpoints convert parameter for parameter."""
     return Config(
         name="paper_s",
         model=ModelConfig(
             num_cameras=6, image_size=(800, 320), embed_dim=256, num_heads=8, ffn_dim=2048,
             num_decoder_layers=6, num_queries=500, depth_bins=64, hist_len=3, fut_len=8,
-            backbone=BackboneConfig(name="vovnet99", out_channels=256),
+            backbone=BackboneConfig(name="vovnet99", out_channels=256), **RELEASED_OPTIONS,
         ),
         tracker=TrackerConfig(num_slots=300, max_age=7),
     )
@@ -96,8 +115,8 @@ def paper_s_r50() -> Config:
         backbone=BackboneConfig(name="resnet50", out_channels=256)))
 
 
-CONFIGS = {"tiny": tiny, "cpu_default": cpu_default, "paper_s": paper_s, "paper_f": paper_f,
-           "paper_s_r50": paper_s_r50}
+CONFIGS = {"tiny": tiny, "tiny_released": tiny_released, "cpu_default": cpu_default, "paper_s": paper_s,
+           "paper_f": paper_f, "paper_s_r50": paper_s_r50}
 
 
 # ---------------------------------------------------------------------------------------
@@ -177,6 +196,21 @@ def gpu_f3() -> Config:
                       log_every=10)
 
 
+def cpu_f1() -> Config:
+    """Stage f1 on this 2-core CPU box (experiments/train_pftrack.py --profile cpu): f1 (B=2, lr 4e-4,
+    backbone at the full lr) with SHIPPED_OPTIONS, 4000 steps (~1.1 s/step alone: ~75 min)."""
+    cfg = f1()
+    return cfg.replace(name="cpu_f1", model=cfg.model.replace(**SHIPPED_OPTIONS))
+
+
+def cpu_f3() -> Config:
+    """Stage f3 on this CPU box, --init a cpu_f1 run: f3 (B=2, lr 2e-4, backbone lr x0.1) with
+    SHIPPED_OPTIONS, 1500 steps (~5.4 s/step alone: ~2.3 h)."""
+    cfg = f3()
+    return cfg.replace(name="cpu_f3", model=cfg.model.replace(**SHIPPED_OPTIONS),
+                       train=cfg.train.replace(total_steps=1500, warmup_steps=50, checkpoint_every=50))
+
+
 def _tiny_train(stage: str) -> Config:
     # optax's jitted Hungarian: on 16 x 16 costs it is ~2x faster than the host callbacks of
     # "hungarian_host" (the default, for the CPU default's 500 x 128 costs; BENCHMARKS.md "Session 8").
@@ -215,7 +249,7 @@ def paper_s_f3() -> Config:
                   gridmask_prob=0.7, gt_capacity=128, checkpoint_every=1000)
 
 
-CONFIGS.update(f0=f0, f1=f1, f3=f3, f5=f5, gpu_f1=gpu_f1, gpu_f3=gpu_f3, tiny_f0=tiny_f0, tiny_f1=tiny_f1, tiny_f3=tiny_f3, paper_s_f1=paper_s_f1, paper_s_f3=paper_s_f3)
+CONFIGS.update(f0=f0, f1=f1, f3=f3, f5=f5, gpu_f1=gpu_f1, gpu_f3=gpu_f3, cpu_f1=cpu_f1, cpu_f3=cpu_f3, tiny_f0=tiny_f0, tiny_f1=tiny_f1, tiny_f3=tiny_f3, paper_s_f1=paper_s_f1, paper_s_f3=paper_s_f3)
 
 def override(cfg: Config, **kw) -> Config:
     """Set fields by name in whichever section (tracker, model, backbone, train, top) has them."""
