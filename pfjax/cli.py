@@ -6,8 +6,10 @@ heavy imports (JAX) inside ``run`` so ``pfjax --help`` stays fast.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import sys
+import warnings
 
 from pfjax.errors import DatasetError
 
@@ -21,7 +23,35 @@ COMMANDS = {
     "eval": ("pfjax.eval.cli", "nuScenes tracking / detection / forecasting metrics of a results file"),
     "bench": ("pfjax.bench", "measure tracker throughput, compile time, memory and FLOPs"),
     "viz": ("pfjax.viz.cli", "draw camera views and a bird's-eye view of a results file (mp4 + png)"),
+    "convert": ("pfjax.convert.cli", "load a released PF-Track PyTorch checkpoint into a pfjax shipped-model folder"),
+    "export-torch": ("pfjax.convert.export_torch", "write a pfjax model as a released-layout PyTorch state_dict (convert's reverse)"),
 }
+
+EXAMPLES = """examples:
+  pfjax demo                                   # world -> shipped model -> track -> eval -> video, ./pfjax-demo
+  pfjax world --out worlds/w --scenes 4 --val-scenes 2
+  pfjax data check --dataroot worlds/w --version v1.0-trainval --split val
+  pfjax track --dataroot worlds/w --split val --out results.json
+  pfjax eval --dataroot worlds/w --split val --results results.json --out metrics/
+  pfjax viz --dataroot worlds/w --results results.json --scene scene-0003 --out viz/
+  pfjax convert --torch f3_q500_800x320.pth --config paper_s --out models/pftrack_s   # a released checkpoint
+
+'pfjax COMMAND --help' explains each command. Bad input stops with one line naming the file,
+field and value, and exit status 2."""
+
+
+def package_version() -> str:
+    """The installed distribution's version (importlib.metadata), else the package's own."""
+    try:
+        from importlib.metadata import PackageNotFoundError, version
+        try:
+            return version("pfjax")
+        except PackageNotFoundError:
+            pass
+    except ImportError:  # pragma: no cover
+        pass
+    from pfjax import __version__
+    return __version__
 
 
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
@@ -30,7 +60,10 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="pfjax",
         description="PF-Track in JAX: end-to-end multi-camera 3-D multi-object tracking on nuScenes-format data.",
+        epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
+    parser.add_argument("--version", action="version", version=f"pfjax {package_version()}",
+                        help="print the installed pfjax version and exit")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module_name, help_text) in COMMANDS.items():
         if name != command:
@@ -52,14 +85,59 @@ def main(argv=None) -> int:
     if getattr(args, "_run", None) is None:
         parser.print_help()
         return 2
-    try:
-        return int(args._run(args) or 0)
-    except DatasetError as e:
-        print(f"pfjax {args.command}: error: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"pfjax {args.command}: interrupted", file=sys.stderr)
-        return 130
+    prog = f"pfjax {args.command}"
+    with _warnings_as_lines(prog):
+        try:
+            return int(args._run(args) or 0)
+        except DatasetError as e:
+            _close_bars()
+            print(f"{prog}: error: {e}", file=sys.stderr)
+            return 2
+        except OSError as e:
+            if e.filename is None:  # not about a file the user named: a bug, keep the traceback
+                raise
+            _close_bars()
+            print(f"{prog}: error: {e.strerror or e}; file={e.filename}", file=sys.stderr)
+            return 2
+        except KeyboardInterrupt:
+            _close_bars()
+            print(f"{prog}: interrupted", file=sys.stderr)
+            return 130
+
+
+def _close_bars() -> None:
+    """Finish every open progress bar (each ends its line), so a message printed next has a line of
+    its own and no bar is redrawn under it later."""
+    tqdm_module = sys.modules.get("tqdm")
+    if tqdm_module is None:
+        return
+    for bar in list(getattr(tqdm_module.tqdm, "_instances", ())):
+        try:
+            bar.close()
+        except Exception:  # pragma: no cover - a bar that cannot draw must not hide the message
+            pass
+
+
+def _one_line(text) -> str:
+    return " ".join(str(text).split())
+
+
+@contextlib.contextmanager
+def _warnings_as_lines(prog: str):
+    """Python warnings raised while a command runs reach the user as ``PROG: warning: MESSAGE``,
+    one line (no source file and line under it), written above any progress bar."""
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        text = f"{prog}: warning: {_one_line(message)}"
+        tqdm_module = sys.modules.get("tqdm")
+        if tqdm_module is not None and getattr(tqdm_module.tqdm, "_instances", None):
+            tqdm_module.tqdm.write(text, file=sys.stderr)
+        else:
+            print(text, file=sys.stderr)
+
+    with warnings.catch_warnings():
+        warnings.showwarning = show
+        yield
 
 
 if __name__ == "__main__":

@@ -118,6 +118,9 @@ def overall_line(summary: dict) -> str:
 
 
 def run(args) -> int:
+    from pfjax.outputs import check_output_dir
+
+    check_output_dir(args.out)  # before any work: a file, or a folder this user cannot write, stops here
     from pfjax.models.export import is_model_dir
     from pfjax.tracker.run import ENV, model_dir
 
@@ -162,10 +165,11 @@ def run(args) -> int:
     t0 = time.perf_counter()
     from tqdm import tqdm
     outputs, overflow = [], 0
-    for scene in tqdm(scenes, desc="track", unit="scene", disable=not progress):
-        o, over = run_scene(params, cfg, scene.frames())
-        outputs.append(o)
-        overflow += int(over)
+    with tqdm(total=sum(s.num_frames for s in scenes), desc="track", unit="frame", disable=not progress) as bar:
+        for scene in scenes:
+            o, over = run_scene(params, cfg, scene.frames(), on_frames=bar.update)
+            outputs.append(o)
+            overflow += int(over)
     times["track"] = time.perf_counter() - t0
     frames = sum(s.num_frames for s in scenes)
 
@@ -206,7 +210,8 @@ def run(args) -> int:
     if overflow:
         print(f"warning: {overflow} scene(s) had more births than free track slots (num_slots={cfg.tracker.num_slots})")
     print()
-    print(report.tracking_table(dict(summary, label_metrics={m: summary["label_metrics"][m] for m in SHOWN})))
+    print(report.tracking_table(dict(summary, label_metrics={m: summary["label_metrics"][m] for m in SHOWN}),
+                                footer=False))
     print(overall_line(summary))
     if fc["num_pairs"]:
         print(f"forecast {horizon * cfg.model.frame_dt:.0f} s: ADE {fc['ade']:.2f} m  FDE {fc['fde']:.2f} m  "

@@ -86,15 +86,16 @@ def _bad_model(tmp_path, how):
 
 
 @pytest.mark.parametrize("how,words", [("shape", "has shape"), ("missing", "missing")])
-def test_incompatible_shipped_model_one_line_error_exit_2(tmp_path, monkeypatch, capsys, how, words):
+def test_incompatible_shipped_model_one_line_error_exit_2(tiny_world, tmp_path, monkeypatch, capsys, how, words):
     bad = _bad_model(tmp_path, how)
     monkeypatch.setenv("PFJAX_MODEL_DIR", str(bad))
-    rc = cli.main(["track", "--dataroot", str(tmp_path), "--split", "val", "--out", str(tmp_path / "r.json")])
+    data = str(tiny_world[0])  # the data is checked first: it must be usable for the model's error to show
+    rc = cli.main(["track", "--dataroot", data, "--split", "val", "--out", str(tmp_path / "r.json")])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1, err
     assert "shipped model incompatible" in err[0] and words in err[0] and "['cls_head']" in err[0]
     assert f"file={bad / 'params.msgpack'}" in err[0]
-    rc = cli.main(["track", "--checkpoint", str(bad), "--dataroot", str(tmp_path), "--out", str(tmp_path / "r.json")])
+    rc = cli.main(["track", "--checkpoint", str(bad), "--dataroot", data, "--out", str(tmp_path / "r.json")])
     assert rc == 2 and "shipped model incompatible" in capsys.readouterr().err
 
 
@@ -242,6 +243,9 @@ def test_demo_end_to_end(tmp_path, shipped, monkeypatch, capsys):
     assert saved["amota"] == pytest.approx(summary["amota"]) and saved["ids"] == summary["ids"]
     for c in ("car", "pedestrian", "overall"):
         assert re.search(rf"^{c}\s", text, re.M)
+    # one line of overall metrics (the table's own AMOTA/eval-time footer is left out), one eval time
+    assert [line for line in text.splitlines() if line.startswith("AMOTA")] == [overall_line(summary)]
+    assert len(re.findall(r"\beval \d", text)) == 1
     for stage in ("world", "load", "track", "eval", "draw"):
         assert re.search(rf"{stage} \d+\.\d s", text)
 

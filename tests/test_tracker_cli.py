@@ -7,11 +7,12 @@ from pfjax import cli
 from pfjax.tracker import run as track_run
 
 
-def test_track_without_checkpoint_or_shipped_model_exits_2(tmp_path, monkeypatch, capsys):
+def test_track_without_checkpoint_or_shipped_model_exits_2(tiny_world, tmp_path, monkeypatch, capsys):
     monkeypatch.delenv("PFJAX_MODEL_DIR", raising=False)
     monkeypatch.setattr(track_run, "SHIPPED", tmp_path / "no_model")
-    rc = cli.main(["track", "--dataroot", str(tmp_path), "--split", "val", "--out", str(tmp_path / "r.json")])
+    rc = cli.main(["track", "--dataroot", str(tiny_world[0]), "--split", "val", "--out", str(tmp_path / "r.json")])
     assert rc == 2 and "no shipped model" in capsys.readouterr().err
+    assert not (tmp_path / "r.json").exists()
 
 
 def test_track_writes_submission_with_exactly_the_split_samples(tiny_world, tmp_path):

@@ -83,8 +83,8 @@ def cpu_default() -> Config:
 
 # The released architecture, weight for weight (docs/CONVERT.md: `pfjax convert` loads the released
 # checkpoints into paper_s / paper_f): learned detection query features, PE pixel grid at column * stride,
-# and the released layout of the past / future reasoning transformers.
-RELEASED_OPTIONS = dict(query_feat="learned", pe_pixel_offset=0.0, reasoning_layers="released")
+# the released layout of the past / future reasoning transformers, torch's LayerNorm epsilon.
+RELEASED_OPTIONS = dict(query_feat="learned", pe_pixel_offset=0.0, reasoning_layers="released", layer_norm_eps=1e-5)
 
 
 def paper_s() -> Config:

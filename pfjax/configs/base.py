@@ -33,6 +33,14 @@ class BackboneConfig(_Replace):
     out_channels: int = 64             # neck output (= model dim C after input projection)
     conv3x3: str = "matmul"            # small_cnn's residual convs: "matmul" (im2col, backbone.Conv3x3) |
                                        # "xla" (nn.Conv; same parameters and outputs, slower gradients on CPU)
+    # vovnet99's shape (defaults: VoVNetV2-99 "V-99-eSE" of the released code; smaller values give a
+    # scaled-down net with the same layout, e.g. for tests of pfjax.convert): stem widths, per-stage conv /
+    # output widths, OSA blocks per stage, conv layers per OSA block.
+    vovnet_stem: tuple = (64, 64, 128)
+    vovnet_conv: tuple = (128, 160, 192, 224)
+    vovnet_out: tuple = (256, 512, 768, 1024)
+    vovnet_blocks: tuple = (1, 3, 9, 3)
+    vovnet_layers: int = 5
     dtype: str = "float32"
 
 
@@ -58,6 +66,21 @@ class ModelConfig(_Replace):
     position_range: tuple = POSITION_RANGE
     multiview_pe: bool = True          # + adapt_pos3d(sine(camera, row, column)) on the keys (released
                                        # code's with_multiview=True; False: the 3-D PE alone, sessions 1-3)
+    pe_pixel_offset: float = 0.5       # frustum pixel u = (column + offset) * stride (pixel centres); the released
+                                       # code's position_embeding uses column * stride (0.0; paper_s / paper_f)
+    # Detection query content (§2): "zeros" (PETR) | "learned" (the released tracker's query_feat_embedding, a
+    # [M, C] parameter, zero-initialised; paper_s / paper_f).
+    query_feat: str = "zeros"
+    # Layout of the past / future reasoning transformers (§3-4). "pfjax": cross-frame = cross-attn + FFN per layer,
+    # cross-object = self-attn + FFN, motion head = input projection + decoder layers + Linear-ReLU-Linear(2), each
+    # with its own time-PE MLP. "released" (paper_s / paper_f; the released TemporalTransformer =
+    # PETRTransformerDecoder): every layer self-attn -> cross-attn -> FFN (post-norm) and a final LayerNorm;
+    # cross-frame self-attends over its one query token, cross-object cross-attends to the cross-frame outputs;
+    # one time-PE MLP shared by past and future; motion head on the queue directly (needs motion_dim 0 or C),
+    # MLP (Linear-LN-ReLU) x 2 + Linear(3), of which (dx, dy) are used.
+    reasoning_layers: str = "pfjax"
+    layer_norm_eps: float = 1e-6       # epsilon of the transformer / head LayerNorms (Flax's default); the released
+                                       # code's torch.nn.LayerNorm uses 1e-5 (paper_s / paper_f)
     # Past reasoning (§3).
     hist_len: int = 3
     query_refinement: bool = True      # QR: cross-frame + cross-object attention
@@ -93,6 +116,13 @@ class ModelConfig(_Replace):
     backbone: BackboneConfig = BackboneConfig()
 
     def __post_init__(self):
+        if self.query_feat not in ("zeros", "learned"):
+            raise ValueError(f"config field query_feat={self.query_feat!r}: use 'zeros' or 'learned'")
+        if self.reasoning_layers not in ("pfjax", "released"):
+            raise ValueError(f"config field reasoning_layers={self.reasoning_layers!r}: use 'pfjax' or 'released'")
+        if self.reasoning_layers == "released" and self.motion_dim not in (0, self.embed_dim):
+            raise ValueError(f"config field motion_dim={self.motion_dim!r}: reasoning_layers='released' has no "
+                             f"motion input projection (use 0 or embed_dim={self.embed_dim})")
         if self.stride != 16:   # every backbone here ends at C4 / stride 16; another value would misplace the PE grid
             raise ValueError(f"config field stride={self.stride!r}: the backbones output stride-16 maps only")
 

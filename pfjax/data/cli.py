@@ -17,8 +17,9 @@ def add_arguments(parser) -> None:
     p.add_argument("--dataroot", required=True, help="folder holding VERSION/*.json and samples/")
     p.add_argument("--version", required=True, help="table folder, e.g. v1.0-trainval or v1.0-mini")
     p.add_argument("--split", default=None,
-                   help="train, val, test, mini_train, mini_val or all (default: all scenes); "
-                        "DATAROOT/splits.json takes precedence over the official lists")
+                   help="train, val, test, mini_train, mini_val, a key of DATAROOT/VERSION/splits.json or "
+                        "DATAROOT/splits.json, or all (default: all scenes); a splits file takes precedence "
+                        "over the official lists")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(_data_parser=parser)

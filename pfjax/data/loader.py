@@ -14,7 +14,6 @@ GT boxes of all point counts are kept (evaluation drops empty ones; training may
 from __future__ import annotations
 
 import dataclasses
-import json
 import warnings
 from pathlib import Path
 
@@ -26,13 +25,13 @@ from pfjax.data.cache import ImageCache, config_hash, default_cache_dir, sources
 from pfjax.data.calib import lidar_to_global, lidar_to_image, resize_crop
 from pfjax.data.images import decode_all, image_size
 from pfjax.data.scene import annotation_neighbours, keyframe_sample_data, scene_samples
+from pfjax.data.splits import split_source
 from pfjax.data.tables import Tables
 from pfjax.data.types import SceneData
 from pfjax.errors import DatasetError
 from pfjax.geometry import encode_boxes, invert_transform, quaternion_to_matrix
 
 LIDAR = "LIDAR_TOP"
-OFFICIAL_SPLITS = Path(__file__).resolve().parent.parent / "world" / "nuscenes_splits.json"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -71,28 +70,15 @@ class LoaderConfig:
 def split_scene_names(tables: Tables, split: str) -> list[str]:
     """Scene names of ``split`` present in the scene table, in table order.
 
-    'all': every scene; otherwise DATAROOT/splits.json when it has the split, else the official
-    nuScenes lists (train, val, test, mini_train, mini_val).
+    'all': every scene; otherwise the first of DATAROOT/VERSION/splits.json, DATAROOT/splits.json
+    and the official nuScenes lists that names the split (:mod:`pfjax.data.splits`).
     """
     names = [rec["name"] for rec in tables.tables["scene"].values()]
     if split == "all":
         chosen, source = names, tables.file("scene")
     else:
-        source = None
-        local = tables.root / "splits.json"
-        for path in (local, OFFICIAL_SPLITS):
-            if not path.exists():
-                continue
-            try:
-                lists = json.loads(path.read_text())
-            except (OSError, json.JSONDecodeError) as e:
-                raise DatasetError("invalid splits file", file=str(path), field="json", value=str(e)) from None
-            if isinstance(lists, dict) and split in lists:
-                wanted, source = set(lists[split]), str(path)
-                break
-        if source is None:
-            raise DatasetError("unknown split (use train, val, test, mini_train, mini_val or all)",
-                               file=str(local), field="split", value=split)
+        wanted, source, _ = split_source(tables.root, tables.version, split)
+        wanted = set(wanted)
         chosen = [n for n in names if n in wanted]
     if not chosen:
         raise DatasetError("split selects no scene of this dataset", file=source, field="split", value=split)
@@ -100,10 +86,12 @@ def split_scene_names(tables: Tables, split: str) -> list[str]:
 
 
 def load_scenes(dataroot, version: str, split: str, cfg: LoaderConfig | None = None,
-                progress: bool = True) -> list[SceneData]:
-    """Every scene of ``split`` as a SceneData; bad data raises one DatasetError."""
+                progress: bool = True, tables: Tables | None = None) -> list[SceneData]:
+    """Every scene of ``split`` as a SceneData; bad data raises one DatasetError.
+
+    ``tables``: DATAROOT/VERSION already read (``Tables(dataroot, version)``), to read it once."""
     cfg = cfg or LoaderConfig()
-    tables = Tables(dataroot, version)
+    tables = tables if tables is not None else Tables(dataroot, version)
     names = split_scene_names(tables, split)
     by_name = tables.scenes_by_name()
     cache = ImageCache(cfg.cache_dir or default_cache_dir()) if cfg.cache else None

@@ -35,6 +35,34 @@ REQUIRED_FIELDS = {
 }
 
 
+def version_dir(dataroot, version: str) -> Path:
+    """DATAROOT/VERSION, or one DatasetError saying which of the two is missing: a dataroot that
+    does not exist (or is a file), or a dataroot without that version folder (naming the ``v1.0-*``
+    folders it does hold, or what it holds when there is none)."""
+    root = Path(dataroot)
+    if not root.exists():
+        raise DatasetError("dataroot does not exist", file=str(root), field="dataroot", value=str(dataroot))
+    if not root.is_dir():
+        raise DatasetError("dataroot is a file, not a folder", file=str(root), field="dataroot",
+                           value=str(dataroot))
+    table_dir = root / version
+    if table_dir.is_dir():
+        return table_dir
+    try:
+        entries = sorted(p.name for p in root.iterdir())
+    except OSError as e:
+        raise DatasetError(f"cannot list the dataroot: {e.strerror or e}", file=str(root), field="dataroot",
+                           value=str(dataroot)) from None
+    versions = [n for n in entries if n.startswith("v1.0-") and (root / n).is_dir()]
+    if versions:
+        raise DatasetError(f"dataroot has no {version} folder; it holds {', '.join(versions)} "
+                           f"(pass --version {versions[0]})", file=str(table_dir), field="version", value=version)
+    shown = ", ".join(entries[:8]) + (f", ... ({len(entries)} entries)" if len(entries) > 8 else "")
+    held = f"it holds {shown}" if entries else "it is empty"
+    raise DatasetError(f"dataroot holds no v1.0-* folder ({held}); point --dataroot at the folder holding "
+                       f"{version}/ and samples/", file=str(root), field="dataroot", value=str(dataroot))
+
+
 class Tables:
     """The tables of one dataset: ``tables[name][token] -> record`` plus reverse indexes.
 
@@ -47,10 +75,7 @@ class Tables:
     def __init__(self, dataroot, version: str):
         self.root = Path(dataroot)
         self.version = version
-        self.table_dir = self.root / version
-        if not self.table_dir.is_dir():
-            raise DatasetError("dataset version folder not found", file=str(self.table_dir),
-                               field="version", value=version)
+        self.table_dir = version_dir(self.root, version)
         self.tables: dict[str, dict] = {}
         self._files: dict[str, str] = {}
         for name in REQUIRED_TABLES:

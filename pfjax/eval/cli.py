@@ -6,8 +6,10 @@ detection (mAP, NDS, TP errors of detection_cvpr_2019), equal to the official de
     pfjax eval ... --out metrics/        # also metrics_summary.json and per-class curve PNGs
 
 The task is read from the results' fields (tracking_name vs detection_name) unless --task is given.
-Bad results (missing/extra sample tokens, unknown class, NaN, a tracking id twice in one sample,
-more than 500 boxes in a sample, missing fields) stop with a one-line error and exit 2.
+Bad results (missing/extra sample tokens, unknown class, NaN, a size that is not positive, a
+rotation of zero norm, a vector of the wrong length, a score outside [0, 1], a tracking id twice
+in one sample, more than 500 boxes in a sample, missing fields) stop with a one-line error and
+exit 2, as does an --out that cannot be written (checked first).
 """
 from __future__ import annotations
 
@@ -15,9 +17,13 @@ from __future__ import annotations
 def add_arguments(parser):
     parser.add_argument("--dataroot", required=True, help="nuScenes-format dataset root")
     parser.add_argument("--version", default="v1.0-trainval", help="table folder, e.g. v1.0-trainval")
-    parser.add_argument("--split", default="val", help="official split name or a key of VERSION/splits.json")
+    parser.add_argument("--split", default="val",
+                        help="official split (train, val, test, mini_train, mini_val) or a key of "
+                             "DATAROOT/VERSION/splits.json or DATAROOT/splits.json (default val)")
     parser.add_argument("--results", required=True, help="results JSON ({'meta': ..., 'results': {token: [box]}})")
-    parser.add_argument("--task", choices=("auto", "tracking", "detection"), default="auto")
+    parser.add_argument("--task", choices=("auto", "tracking", "detection"), default="auto",
+                        help="which metrics; auto (default) reads it from the boxes' fields "
+                             "(tracking_name: tracking, detection_name: detection)")
     parser.add_argument("--out", default=None, help="folder for metrics_summary.json and curve PNGs")
     parser.add_argument("--json", action="store_true", help="print the metrics summary as one JSON object")
 
@@ -39,7 +45,10 @@ def run(args) -> int:
 
     from pfjax.eval import report
     from pfjax.eval.validate import detect_task, read_results
+    from pfjax.outputs import check_output_dir
 
+    if args.out:
+        check_output_dir(args.out)  # before any work
     data = read_results(args.results)
     task = detect_task(data) if args.task == "auto" else args.task
     if task == "tracking":

@@ -5,7 +5,7 @@ import math
 from pathlib import Path
 
 TRACKING_FORMAT = {"amota": "%.3f", "amotp": "%.3f", "recall": "%.3f", "motar": "%.3f", "mota": "%.3f",
-                   "motp": "%.3f", "tid": "%.2f", "lgd": "%.2f", "faf": "%.1f", "gt": "%.1f"}
+                   "motp": "%.3f", "tid": "%.2f", "lgd": "%.2f", "faf": "%.1f"}
 
 
 def _fmt(metric, v) -> str:
@@ -14,20 +14,34 @@ def _fmt(metric, v) -> str:
     return TRACKING_FORMAT.get(metric, "%d") % v
 
 
-def tracking_table(summary: dict) -> str:
-    """Per-class rows and the overall row, the devkit's ``print_final_metrics`` layout."""
+def tracking_table(summary: dict, footer: bool = True) -> str:
+    """Per-class rows and the overall row, the devkit's ``print_final_metrics`` layout, but the
+    overall GT is the total count over the classes (the summary's ``gt``, as the devkit's, is the
+    per-class mean) and says so under the table. ``footer``: a last line with AMOTA, AMOTP, IDS
+    and the evaluation time."""
     metrics = list(summary["label_metrics"])
     classes = list(next(iter(summary["label_metrics"].values())))
     rows = [["class"] + [m.upper() for m in metrics]]
     for c in classes:
         rows.append([c] + [_fmt(m, summary["label_metrics"][m][c]) for m in metrics])
-    rows.append(["overall"] + [_fmt(m, summary[m]) for m in metrics])
+    overall = {m: summary[m] for m in metrics}
+    gt_total = None
+    if "gt" in metrics:
+        counts = [v for v in summary["label_metrics"]["gt"].values() if v is not None and not math.isnan(v)]
+        gt_total = overall["gt"] = float(sum(counts))
+    rows.append(["overall"] + [_fmt(m, overall[m]) + ("*" if m == "gt" else "") for m in metrics])
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     lines = ["  ".join(x.rjust(w) if i else x.ljust(w) for i, (x, w) in enumerate(zip(r, widths))) for r in rows]
     lines.insert(1, "-" * len(lines[0]))
     lines.insert(len(lines) - 1, "-" * len(lines[0]))
-    lines.append(f"AMOTA {summary['amota']:.4f}  AMOTP {summary['amotp']:.4f}  IDS {summary['ids']:.0f}  "
-                 f"eval {summary['eval_time']:.2f} s")
+    if gt_total is not None:
+        mean = summary.get("gt")
+        mean = "nan" if mean is None or math.isnan(mean) else f"{mean:.1f}"
+        lines.append(f"* GT overall: {gt_total:.0f} boxes in all (metrics_summary.json's gt is the devkit's "
+                     f"per-class mean, {mean})")
+    if footer:
+        lines.append(f"AMOTA {summary['amota']:.4f}  AMOTP {summary['amotp']:.4f}  IDS {summary['ids']:.0f}  "
+                     f"eval {summary['eval_time']:.2f} s")
     return "\n".join(lines)
 
 

@@ -150,20 +150,27 @@ class OSABlock(nn.Module):
 
 
 class VoVNet99(nn.Module):
+    """VoVNetV2-99 by default; ``stem`` / ``conv`` / ``out`` / ``blocks`` / ``layers`` (BackboneConfig.vovnet_*)
+    give a scaled-down net of the same layout. Max pools are 'SAME' (= the released ceil_mode pools on the
+    even-sized maps of 800x320 and 1600x640 inputs)."""
     out_channels: int = 256
+    stem: tuple = (64, 64, 128)
+    conv: tuple = (128, 160, 192, 224)
+    out: tuple = (256, 512, 768, 1024)
+    blocks: tuple = (1, 3, 9, 3)
+    layers: int = 5
 
     @nn.compact
     def __call__(self, x):
-        x = conv_bn(x, 64, 3, 2, name="stem1")
-        x = conv_bn(x, 64, 3, 1, name="stem2")
-        x = conv_bn(x, 128, 3, 2, name="stem3")
+        x = conv_bn(x, self.stem[0], 3, 2, name="stem1")
+        x = conv_bn(x, self.stem[1], 3, 1, name="stem2")
+        x = conv_bn(x, self.stem[2], 3, 2, name="stem3")
         feats = []
-        spec = zip((128, 160, 192, 224), (256, 512, 768, 1024), (1, 3, 9, 3))
-        for i, (cc, oc, nb) in enumerate(spec):
+        for i, (cc, oc, nb) in enumerate(zip(self.conv, self.out, self.blocks)):
             if i > 0:
                 x = max_pool(x)
             for j in range(nb):
-                x = OSABlock(cc, oc, residual=j > 0, name=f"stage{i + 2}_{j}")(x)
+                x = OSABlock(cc, oc, residual=j > 0, layers=self.layers, name=f"stage{i + 2}_{j}")(x)
             feats.append(x)
         return fpn_fuse(feats[2], feats[3], self.out_channels)
 
@@ -174,5 +181,6 @@ def make_backbone(bcfg, name="backbone"):
     if bcfg.name == "resnet50":
         return ResNet50(bcfg.out_channels, name=name)
     if bcfg.name == "vovnet99":
-        return VoVNet99(bcfg.out_channels, name=name)
+        return VoVNet99(bcfg.out_channels, tuple(bcfg.vovnet_stem), tuple(bcfg.vovnet_conv), tuple(bcfg.vovnet_out),
+                        tuple(bcfg.vovnet_blocks), bcfg.vovnet_layers, name=name)
     raise ValueError(f"unknown backbone {bcfg.name!r}")

@@ -15,6 +15,7 @@ class Attention(nn.Module):
     embed_dim: int
     num_heads: int
     dropout: float
+    eps: float = 1e-6                  # LayerNorm epsilon (model.layer_norm_eps)
 
     @nn.compact
     def __call__(self, x, q, k, v, mask, train):
@@ -24,13 +25,14 @@ class Attention(nn.Module):
             dropout_rate=self.dropout, deterministic=not train, name="attn",
         )(q, k, v, mask=None if mask is None else mask[..., None, :, :])
         y = nn.Dropout(self.dropout, deterministic=not train)(y)
-        return nn.LayerNorm(name="norm")(x + y)
+        return nn.LayerNorm(epsilon=self.eps, name="norm")(x + y)
 
 
 class FFN(nn.Module):
     embed_dim: int
     ffn_dim: int
     dropout: float
+    eps: float = 1e-6                  # LayerNorm epsilon (model.layer_norm_eps)
 
     @nn.compact
     def __call__(self, x, train):
@@ -38,7 +40,7 @@ class FFN(nn.Module):
         y = nn.Dropout(self.dropout, deterministic=not train)(y)
         y = nn.Dense(self.embed_dim, name="fc2")(y)
         y = nn.Dropout(self.dropout, deterministic=not train)(y)
-        return nn.LayerNorm(name="norm")(x + y)
+        return nn.LayerNorm(epsilon=self.eps, name="norm")(x + y)
 
 
 class DecoderLayer(nn.Module):
@@ -52,16 +54,17 @@ class DecoderLayer(nn.Module):
     ffn_dim: int
     dropout: float
     self_attn: bool = True
+    eps: float = 1e-6                  # LayerNorm epsilon (model.layer_norm_eps)
 
     @nn.compact
     def __call__(self, x, pos, memory, mem_pos, self_mask, cross_mask, train):
         if self.self_attn:
             qk = x + pos
-            x = Attention(self.embed_dim, self.num_heads, self.dropout, name="self_attn")(
+            x = Attention(self.embed_dim, self.num_heads, self.dropout, self.eps, name="self_attn")(
                 x, qk, qk, x, self_mask, train)
-        x = Attention(self.embed_dim, self.num_heads, self.dropout, name="cross_attn")(
+        x = Attention(self.embed_dim, self.num_heads, self.dropout, self.eps, name="cross_attn")(
             x, x + pos, memory + mem_pos, memory, cross_mask, train)
-        return FFN(self.embed_dim, self.ffn_dim, self.dropout, name="ffn")(x, train)
+        return FFN(self.embed_dim, self.ffn_dim, self.dropout, self.eps, name="ffn")(x, train)
 
 
 class PETRDecoder(nn.Module):
@@ -74,14 +77,15 @@ class PETRDecoder(nn.Module):
     ffn_dim: int
     dropout: float
     num_layers: int
+    eps: float = 1e-6                  # LayerNorm epsilon (model.layer_norm_eps)
 
     @nn.compact
     def __call__(self, x, query_pos, memory, mem_pos, query_valid, train, between=None):
         self_mask = jnp.broadcast_to(query_valid[None, :], (x.shape[0], x.shape[0]))
-        final_norm = nn.LayerNorm(name="final_norm")
+        final_norm = nn.LayerNorm(epsilon=self.eps, name="final_norm")
         outs = []
         for i in range(self.num_layers):
-            x = DecoderLayer(self.embed_dim, self.num_heads, self.ffn_dim, self.dropout,
+            x = DecoderLayer(self.embed_dim, self.num_heads, self.ffn_dim, self.dropout, eps=self.eps,
                              name=f"layer{i}")(x, query_pos, memory, mem_pos, self_mask, None, train)
             outs.append(final_norm(x))
             if between is not None and i < self.num_layers - 1:

@@ -22,11 +22,12 @@ class ClsHead(nn.Module):
     """(Linear-LN-ReLU) x 2 + Linear(num_classes), bias prior 0.01."""
     embed_dim: int
     num_classes: int
+    eps: float = 1e-6                  # LayerNorm epsilon (model.layer_norm_eps)
 
     @nn.compact
     def __call__(self, x):
         for i in range(2):
-            x = nn.relu(nn.LayerNorm(name=f"ln{i}")(nn.Dense(self.embed_dim, name=f"fc{i}")(x)))
+            x = nn.relu(nn.LayerNorm(epsilon=self.eps, name=f"ln{i}")(nn.Dense(self.embed_dim, name=f"fc{i}")(x)))
         bias = -math.log((1 - 0.01) / 0.01)
         return nn.Dense(self.num_classes, bias_init=nn.initializers.constant(bias), name="out")(x)
 
@@ -36,13 +37,14 @@ class RegHead(nn.Module):
     embed_dim: int
     code_size: int = 10
     layer_norm: bool = False
+    eps: float = 1e-6                  # LayerNorm epsilon (model.layer_norm_eps)
 
     @nn.compact
     def __call__(self, x):
         for i in range(2):
             x = nn.Dense(self.embed_dim, name=f"fc{i}")(x)
             if self.layer_norm:
-                x = nn.LayerNorm(name=f"ln{i}")(x)
+                x = nn.LayerNorm(epsilon=self.eps, name=f"ln{i}")(x)
             x = nn.relu(x)
         return nn.Dense(self.code_size, name="out")(x)
 

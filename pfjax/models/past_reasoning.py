@@ -1,6 +1,10 @@
 """Past reasoning (paper §3.2, PFTRACK.md §3): query refinement (cross-frame attention over
 each query's own query queue with a time embedding, then cross-object attention over all
 valid queries with the 3-D query embedding) and track refinement (new cls/reg MLPs).
+
+``layout`` is ``model.reasoning_layers``: "pfjax" (cross-frame = cross-attn + FFN, cross-object =
+self-attn + FFN) or "released" (the released code's PETR decoder layers, self-attn -> cross-attn -> FFN,
+and a final LayerNorm; cross-object cross-attends to its own input, the cross-frame outputs).
 """
 from __future__ import annotations
 
@@ -22,18 +26,26 @@ class CrossFrameAttention(nn.Module):
     ffn_dim: int
     dropout: float
     num_layers: int
+    layout: str = "pfjax"
+    eps: float = 1e-6                  # LayerNorm epsilon (model.layer_norm_eps)
 
     @nn.compact
-    def __call__(self, feat, queue, queue_mask, train):
+    def __call__(self, feat, queue, queue_mask, train, t_pe=None):
+        """``t_pe`` [H, C]: the shared time embedding ("released"); None: this module's own."""
         h = queue.shape[1]
-        t_pe = TimeEmbedding(self.embed_dim, name="time_pe")(jnp.linspace(0.0, 1.0, h))  # [H, C]
+        if t_pe is None:
+            t_pe = TimeEmbedding(self.embed_dim, name="time_pe")(jnp.linspace(0.0, 1.0, h))  # [H, C]
+        released = self.layout == "released"
         x = feat[:, None, :]                                   # [Q, 1, C]
         pos = jnp.broadcast_to(t_pe[-1], x.shape)
         mask = queue_mask[:, None, :]                          # [Q, 1, H]
+        self_mask = jnp.ones((x.shape[0], 1, 1), bool) if released else None
         for i in range(self.num_layers):
             x = DecoderLayer(self.embed_dim, self.num_heads, self.ffn_dim, self.dropout,
-                             self_attn=False, name=f"layer{i}")(
-                x, pos, queue, jnp.broadcast_to(t_pe, queue.shape), None, mask, train)
+                             self_attn=released, eps=self.eps, name=f"layer{i}")(
+                x, pos, queue, jnp.broadcast_to(t_pe, queue.shape), self_mask, mask, train)
+        if released:
+            x = nn.LayerNorm(epsilon=self.eps, name="final_norm")(x)
         return x[:, 0]
 
 
@@ -47,16 +59,23 @@ class CrossObjectAttention(nn.Module):
     ffn_dim: int
     dropout: float
     num_layers: int
+    layout: str = "pfjax"
+    eps: float = 1e-6                  # LayerNorm epsilon (model.layer_norm_eps)
 
     @nn.compact
     def __call__(self, feat, pos, valid, train):
         mask = jnp.broadcast_to(valid[None, :], (feat.shape[0], feat.shape[0]))
         x = feat
+        if self.layout == "released":   # memory = the input features (and their PE), fixed over the layers
+            for i in range(self.num_layers):
+                x = DecoderLayer(self.embed_dim, self.num_heads, self.ffn_dim, self.dropout, eps=self.eps,
+                                 name=f"layer{i}")(x, pos, feat, pos, mask, mask, train)
+            return nn.LayerNorm(epsilon=self.eps, name="final_norm")(x)
         for i in range(self.num_layers):
             qk = x + pos
-            x = Attention(self.embed_dim, self.num_heads, self.dropout, name=f"attn{i}")(
+            x = Attention(self.embed_dim, self.num_heads, self.dropout, self.eps, name=f"attn{i}")(
                 x, qk, qk, x, mask, train)
-            x = FFN(self.embed_dim, self.ffn_dim, self.dropout, name=f"ffn{i}")(x, train)
+            x = FFN(self.embed_dim, self.ffn_dim, self.dropout, self.eps, name=f"ffn{i}")(x, train)
         return x
 
 
@@ -65,9 +84,10 @@ class TrackRefinement(nn.Module):
     embed_dim: int
     num_classes: int
     pc_range: tuple
+    eps: float = 1e-6                  # LayerNorm epsilon (model.layer_norm_eps)
 
     @nn.compact
     def __call__(self, feat, decoded_ref):
-        logits = ClsHead(self.embed_dim, self.num_classes, name="cls")(feat)
-        reg = RegHead(self.embed_dim, layer_norm=True, name="reg")(feat)
+        logits = ClsHead(self.embed_dim, self.num_classes, self.eps, name="cls")(feat)
+        reg = RegHead(self.embed_dim, layer_norm=True, eps=self.eps, name="reg")(feat)
         return logits, decode_box(reg, decoded_ref, self.pc_range)

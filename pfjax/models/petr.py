@@ -27,10 +27,11 @@ def lid_depths(num_bins, start=1.0, stop=61.2):
     return start + (stop - start) / (num_bins * (num_bins + 1)) * i * (i + 1)
 
 
-def frustum_points(lidar2img, h, w, stride, depths):
-    """lidar2img [N, 4, 4], feature grid (h, w) -> LiDAR points [N, h, w, D, 3]."""
-    u = (jnp.arange(w, dtype=jnp.float32) + 0.5) * stride
-    v = (jnp.arange(h, dtype=jnp.float32) + 0.5) * stride
+def frustum_points(lidar2img, h, w, stride, depths, offset=0.5):
+    """lidar2img [N, 4, 4], feature grid (h, w) -> LiDAR points [N, h, w, D, 3]; pixel u = (column + offset)
+    * stride (``model.pe_pixel_offset``: 0.5 = pixel centres, 0.0 = the released code's)."""
+    u = (jnp.arange(w, dtype=jnp.float32) + offset) * stride
+    v = (jnp.arange(h, dtype=jnp.float32) + offset) * stride
     d = depths
     uu, vv, dd = jnp.meshgrid(u, v, d, indexing="xy")            # [h, w, D]
     pix = jnp.stack([uu * dd, vv * dd, dd, jnp.ones_like(dd)], -1)  # [h, w, D, 4]
@@ -57,11 +58,12 @@ class PositionEmbedding3D(nn.Module):
     depth_max: float
     position_range: tuple
     stride: int
+    pixel_offset: float = 0.5
 
     @nn.compact
     def __call__(self, lidar2img, h, w):
         depths = lid_depths(self.depth_bins, self.depth_start, self.depth_max)
-        pts = frustum_points(lidar2img, h, w, self.stride, depths)
+        pts = frustum_points(lidar2img, h, w, self.stride, depths, self.pixel_offset)
         lo = jnp.array(self.position_range[:3], jnp.float32)
         hi = jnp.array(self.position_range[3:], jnp.float32)
         pts = inverse_sigmoid((pts - lo) / (hi - lo))

@@ -18,7 +18,7 @@ from pfjax.models.future_reasoning import MotionHead
 from pfjax.models.heads import CENTRE, Aux2DHead, ClsHead, RegHead, box_ref, decode_box, denormalize_centre
 from pfjax.models.image_queries import lift_image_queries
 from pfjax.models.past_reasoning import CrossFrameAttention, CrossObjectAttention, TrackRefinement
-from pfjax.models.petr import MultiviewEmbedding, PositionEmbedding3D, QueryPositionEmbedding
+from pfjax.models.petr import MultiviewEmbedding, PositionEmbedding3D, QueryPositionEmbedding, TimeEmbedding
 from pfjax.models.point_sampling import PointSampling
 
 
@@ -60,22 +60,27 @@ class PFTrack(nn.Module):
         self.backbone = make_backbone(c.backbone)
         self.input_proj = nn.Dense(C)
         self.position_embedding = PositionEmbedding3D(C, c.depth_bins, c.depth_start, c.depth_max,
-                                                      tuple(c.position_range), c.stride)
+                                                      tuple(c.position_range), c.stride, c.pe_pixel_offset)
         if c.multiview_pe:
             self.multiview_embedding = MultiviewEmbedding(C)
         self.query_pe = QueryPositionEmbedding(C)
         self.det_ref = self.param("det_ref", nn.initializers.uniform(1.0), (c.num_queries, 3))
-        self.decoder = PETRDecoder(C, c.num_heads, c.ffn_dim, c.dropout, c.num_decoder_layers)
-        self.cls_head = ClsHead(C, c.num_classes)
-        self.reg_head = RegHead(C)
+        if c.query_feat == "learned":   # the released tracker's query_feat_embedding (zero-initialised)
+            self.det_feat = self.param("det_feat", nn.initializers.zeros, (c.num_queries, C))
+        released = c.reasoning_layers == "released"
+        if released and (c.query_refinement and c.cross_frame or c.prediction):   # one time-PE MLP, past and future
+            self.time_pe = TimeEmbedding(C)
+        self.decoder = PETRDecoder(C, c.num_heads, c.ffn_dim, c.dropout, c.num_decoder_layers, c.layer_norm_eps)
+        self.cls_head = ClsHead(C, c.num_classes, c.layer_norm_eps)
+        self.reg_head = RegHead(C, eps=c.layer_norm_eps)
         if c.query_refinement and c.cross_frame:
             self.cross_frame_attention = CrossFrameAttention(C, c.num_heads, c.ffn_dim, c.dropout,
-                                                             c.num_cross_frame_layers)
+                                                             c.num_cross_frame_layers, c.reasoning_layers, c.layer_norm_eps)
         if c.query_refinement and c.cross_object:
             self.cross_object_attention = CrossObjectAttention(C, c.num_heads, c.ffn_dim, c.dropout,
-                                                               c.num_cross_object_layers)
+                                                               c.num_cross_object_layers, c.reasoning_layers, c.layer_norm_eps)
         if c.track_refinement:
-            self.track_refinement = TrackRefinement(C, c.num_classes, tuple(c.pc_range))
+            self.track_refinement = TrackRefinement(C, c.num_classes, tuple(c.pc_range), c.layer_norm_eps)
         if c.aux_2d:
             self.aux_2d_head = Aux2DHead(c.num_classes)
         if c.point_sampling:
@@ -83,7 +88,7 @@ class PFTrack(nn.Module):
         if c.prediction:
             md = c.motion_dim or C
             self.motion_head = MotionHead(md, max(1, min(c.num_heads, md // 8)), c.motion_ffn_dim or c.ffn_dim,
-                                          c.dropout, c.num_motion_layers, c.fut_len)
+                                          c.dropout, c.num_motion_layers, c.fut_len, c.reasoning_layers, c.layer_norm_eps)
 
     def __call__(self, images, lidar2img, track_feat, track_ref, track_queue, track_queue_mask,
                  track_valid, train=False):
@@ -103,7 +108,8 @@ class PFTrack(nn.Module):
             image_logits = self.aux_2d_head(fmap + mem_pos if c.aux_2d_pe else fmap)
         memory, mem_pos = fmap.reshape(n * h * w, C), mem_pos.reshape(n * h * w, C)
         # Queries: [M fresh (learned, then image queries) ; K track slots].
-        det_x, det_ref = jnp.zeros((c.num_queries, C), fmap.dtype), self.det_ref
+        det_x = self.det_feat.astype(fmap.dtype) if c.query_feat == "learned" else jnp.zeros((c.num_queries, C), fmap.dtype)
+        det_ref = self.det_ref
         if c.image_queries:
             img_x, img_ref = lift_image_queries(image_logits, memory, lidar2img, c.image_queries, c.stride,
                                                 (c.depth_start, c.depth_max), pc, c.image_query_peaks)
@@ -129,11 +135,15 @@ class PFTrack(nn.Module):
         prev_mask = jnp.concatenate([jnp.zeros((M, hl - 1), bool), track_queue_mask[:, 1:]], 0)
         prev = jax.lax.stop_gradient(prev)
         # Past reasoning: query refinement, then track refinement (§3).
+        t_hist = t_all = None
+        if c.reasoning_layers == "released" and (c.query_refinement and c.cross_frame or c.prediction):
+            t_hist = self.time_pe(jnp.linspace(0.0, 1.0, hl))               # [H, C]
+            t_all = self.time_pe(jnp.linspace(0.0, 1.0, hl + c.fut_len))    # [H+F, C]
         f = decoded
         if c.query_refinement and c.cross_frame:
             queue_in = jnp.concatenate([prev, decoded[:, None]], 1)
             mask_in = jnp.concatenate([prev_mask, jnp.ones((M + K, 1), bool)], 1)
-            f = self.cross_frame_attention(f, queue_in, mask_in, train)
+            f = self.cross_frame_attention(f, queue_in, mask_in, train, t_hist)
         if c.query_refinement and c.cross_object:
             f = self.cross_object_attention(f, self.query_pe(decoded_ref), valid, train)
         if c.track_refinement:
@@ -144,7 +154,7 @@ class PFTrack(nn.Module):
         queue_mask = jnp.concatenate([prev_mask, jnp.ones((M + K, 1), bool)], 1)
         # Future reasoning (§4).
         if c.prediction:
-            motion = self.motion_head(queue, queue_mask, train)
+            motion = self.motion_head(queue, queue_mask, train, t_all)
         else:  # "Velo Prop": constant velocity of the refined box
             step = r_boxes[:, 8:10] * c.frame_dt
             motion = jnp.broadcast_to(step[:, None], (M + K, c.fut_len, 2))

@@ -8,8 +8,10 @@
 
 Without --checkpoint it uses the shipped model: $PFJAX_MODEL_DIR when set, else the package's
 pfjax/assets/model/ (config.json naming its config + params.msgpack); when none is shipped it
-says so and exits 2. --checkpoint takes a shipped-format folder or an orbax training workdir
-(its checkpoints/ or one step directory: the latest step is used). --config replaces the
+says so and exits 2. The output, the dataroot and the split are checked before the model is
+loaded: a bad one stops at once with one line and exit 2. --checkpoint takes a shipped-format
+folder or an orbax training workdir (its checkpoints/ or one step directory: the latest step
+is used). --config replaces the
 config the model records ("f3:max_age=3" style overrides work; ":max_age=3" overrides the
 recorded one); a model whose parameter shapes do not fit the config stops with one line and
 exit 2. Each scene starts from an empty tracker state (ids restart per scene; the devkit
@@ -23,56 +25,63 @@ from __future__ import annotations
 import json
 import sys
 import time
-from pathlib import Path
 
-from pfjax.tracker.run import SHIPPED, run_scene  # noqa: F401  (light; kept importable from here)
+from pfjax.tracker.run import SHIPPED, detect_scene, run_scene  # noqa: F401  (light; kept importable from here)
 
 
 def add_arguments(p):
-    p.add_argument("--dataroot", required=True, help="nuScenes-format data root")
-    p.add_argument("--version", default="v1.0-trainval")
-    p.add_argument("--split", default="val")
+    p.add_argument("--dataroot", required=True, help="nuScenes-format data root (the folder holding VERSION/ and samples/)")
+    p.add_argument("--version", default="v1.0-trainval", help="table folder under DATAROOT (default v1.0-trainval)")
+    p.add_argument("--split", default="val",
+                   help="official split (train, val, test, mini_train, mini_val), a key of DATAROOT/VERSION/splits.json "
+                        "or DATAROOT/splits.json, or all (default val)")
     p.add_argument("--out", required=True, help="results JSON to write")
     p.add_argument("--checkpoint", default=None,
                    help="shipped-format model folder or training workdir / checkpoint (default: the shipped model)")
     p.add_argument("--config", default=None,
                    help="config name (default: the one the model records; ':field=value' overrides it)")
     p.add_argument("--init", choices=["random"], default=None, help="random parameters (no checkpoint)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="PRNG seed of --init random's parameters (default 0)")
     p.add_argument("--mode", choices=["scan", "loop"], default="scan", help="jitted lax.scan or per-frame loop")
     p.add_argument("--task", choices=["tracking", "detection"], default="tracking",
                    help="tracking (the tracker; default) or detection (the f1 detector alone, every frame fresh)")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
 def run(args) -> int:
     from pfjax.data import load_scenes
-    from pfjax.tracker.detect import detect_sequence
+    from pfjax.data.loader import split_scene_names
+    from pfjax.data.tables import Tables
+    from pfjax.outputs import check_output_file, write_text_atomic
     from pfjax.tracker.run import load_model, loader_config, run_scene
 
+    # Everything the user named is checked before any work: the output, then the data, then the model.
+    out_path = check_output_file(args.out)
+    tables = Tables(args.dataroot, args.version)
+    split_scene_names(tables, args.split)
     model = load_model(args.checkpoint, args.config, init=args.init, seed=args.seed)  # NoModelError -> exit 2
     cfg, params = model.cfg, model.params
     print(f"pfjax track: {model.source}", file=sys.stderr)
-    scenes = load_scenes(args.dataroot, args.version, args.split, loader_config(cfg), progress=not args.no_progress)
+    scenes = load_scenes(args.dataroot, args.version, args.split, loader_config(cfg), progress=not args.no_progress,
+                         tables=tables)
     from tqdm import tqdm
 
     outputs, overflow, t0 = [], 0, time.time()
-    frames_total = 0
-    for scene in tqdm(scenes, desc=f"{'track' if args.task == 'tracking' else 'detect'} {args.split}",
-                      unit="scene", disable=args.no_progress):
-        if args.task == "detection":
-            out = detect_sequence(params, cfg, scene.frames())
-        else:
-            out, over = run_scene(params, cfg, scene.frames(), args.mode)
-            overflow += int(over)
-        outputs.append(out)
-        frames_total += scene.num_frames
+    frames_total = sum(scene.num_frames for scene in scenes)
+    with tqdm(total=frames_total, desc=f"{'track' if args.task == 'tracking' else 'detect'} {args.split}",
+              unit="frame", disable=args.no_progress) as bar:
+        for scene in scenes:
+            bar.set_postfix_str(scene.name, refresh=False)
+            if args.task == "detection":
+                out = detect_scene(params, cfg, scene.frames(), on_frames=bar.update)
+            else:
+                out, over = run_scene(params, cfg, scene.frames(), args.mode, on_frames=bar.update)
+                overflow += int(over)
+            outputs.append(out)
     from pfjax.eval.export import detection_submission, tracking_submission
 
     sub = (tracking_submission if args.task == "tracking" else detection_submission)(scenes, outputs)
-    out_path = Path(args.out)
-    out_path.parent.mkdir(parents=True, exist_ok=True)
-    out_path.write_text(json.dumps(sub))
+    write_text_atomic(out_path, json.dumps(sub))
     dt = time.time() - t0
     if overflow:
         print(f"pfjax track: warning: {overflow} scene(s) had more births than free track slots "

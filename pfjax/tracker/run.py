@@ -2,7 +2,7 @@
 
     from pfjax.tracker.run import load_model, run_scene
     model = load_model()                          # the shipped model (or $PFJAX_MODEL_DIR)
-    model = load_model("/work/runs/f3")           # an orbax training workdir / checkpoint
+    model = load_model("runs/f3")                 # an orbax training workdir / checkpoint
     model = load_model("/tmp/shipped", "f3:max_age=3")
     outputs, overflow = run_scene(model.params, model.cfg, scene.frames())
 
@@ -153,21 +153,63 @@ def loader_config(cfg, **kw):
     return LoaderConfig(final_size=tuple(cfg.model.image_size), cameras=tuple(CAMERAS[: cfg.model.num_cameras]), **kw)
 
 
-def run_scene(params, cfg, frames, mode="scan", bucket=8):
-    """One scene -> (outputs dict of NumPy [T, K_out, ...], overflow flag). T is padded up to a multiple of
-    ``bucket`` (repeating the last frame; causal, so earlier outputs are unchanged) so
-    scenes of nearby lengths share one compiled scan."""
+def _chunks(frames, bucket: int):
+    """(number of real frames, frames) per chunk of ``bucket`` frames; the last chunk is padded by
+    repeating the scene's last frame, so every chunk has one shape (one compile for all scenes)."""
+    import numpy as np
+
+    T = int(frames["images"].shape[0])
+    for s in range(0, T, bucket):
+        n = min(bucket, T - s)
+        chunk = {k: np.asarray(v[s:s + n]) for k, v in frames.items()}
+        if n < bucket:
+            chunk = {k: np.concatenate([v, np.repeat(v[-1:], bucket - n, 0)], 0) for k, v in chunk.items()}
+        yield n, chunk
+
+
+def run_scene(params, cfg, frames, mode="scan", bucket=8, on_frames=None):
+    """One scene -> (outputs dict of NumPy [T, K_out, ...], overflow flag).
+
+    ``scan``: jitted ``lax.scan`` over chunks of ``bucket`` frames, the tracker state carried from
+    chunk to chunk (the same frames in the same order as one scan over the scene; the last chunk
+    padded by repeating the last frame, which is causal, so earlier outputs are unchanged): every
+    scene shares one compiled scan, and ``on_frames(n)`` is called after each chunk with the
+    number of the scene's frames it tracked (progress). ``loop``: the per-frame Python loop,
+    ``on_frames(1)`` after each frame."""
     import jax
     import numpy as np
 
     from pfjax import tracker
 
     T = int(frames["images"].shape[0])
+    report = on_frames or (lambda n: None)
+    state, parts = tracker.init_state(cfg), []
     if mode == "loop":
-        state, out = tracker.track_loop(params, cfg, frames)
-        return {k: np.asarray(v) for k, v in jax.device_get(out).items()}, bool(state.overflow)
-    Tp = -(-T // bucket) * bucket
-    if Tp != T:
-        frames = {k: np.concatenate([v, np.repeat(v[-1:], Tp - T, 0)], 0) for k, v in frames.items()}
-    state, out = tracker.track_sequence(params, cfg, frames)
-    return {k: np.asarray(v)[:T] for k, v in jax.device_get(out).items()}, bool(state.overflow)
+        for t in range(T):
+            state, out = tracker.track_loop(params, cfg, {k: v[t:t + 1] for k, v in frames.items()}, state=state)
+            parts.append(out)
+            report(1)
+    else:
+        for n, chunk in _chunks(frames, bucket):
+            state, out = tracker.track_sequence(params, cfg, chunk, state=state)
+            parts.append({k: np.asarray(v) for k, v in jax.device_get(out).items()})
+            report(n)
+    return {k: np.concatenate([p[k] for p in parts], 0)[:T] for k in parts[0]}, bool(state.overflow)
+
+
+def detect_scene(params, cfg, frames, bucket=8, on_frames=None):
+    """One scene through the f1 detector alone (``tracker.detect_sequence``) -> detections dict of
+    NumPy [T, K_det, ...], in chunks of ``bucket`` frames (frames are independent; one compile for
+    all scenes), ``on_frames(n)`` after each chunk."""
+    import jax
+    import numpy as np
+
+    from pfjax import tracker
+
+    T = int(frames["images"].shape[0])
+    parts = []
+    for n, chunk in _chunks({k: frames[k] for k in ("images", "lidar2img")}, bucket):
+        parts.append({k: np.asarray(v) for k, v in jax.device_get(tracker.detect_sequence(params, cfg, chunk)).items()})
+        if on_frames is not None:
+            on_frames(n)
+    return {k: np.concatenate([p[k] for p in parts], 0)[:T] for k in parts[0]}

@@ -63,6 +63,6 @@ def pe_alignment_loss(params, cfg, lidar2img, radius: float = RADIUS):
     k = jnp.einsum("sc,chd->hsd", kpe, attn["key"]["kernel"]) + attn["key"]["bias"][:, None]
     logits = jnp.einsum("hmd,hsd->hms", q, k) / jnp.sqrt(q.shape[-1]).astype(q.dtype)
     ref_xy = jax.lax.stop_gradient(denormalize_centre(jnp.clip(ref, 0.0, 1.0), m.pc_range)[:, :2])
-    frustum = frustum_points(l2i, h, w, m.stride, lid_depths(m.depth_bins, m.depth_start, m.depth_max))
+    frustum = frustum_points(l2i, h, w, m.stride, lid_depths(m.depth_bins, m.depth_start, m.depth_max), m.pe_pixel_offset)
     on = on_ray_mask(jax.lax.stop_gradient(frustum).reshape(-1, m.depth_bins, 3), ref_xy, radius)
     return alignment_loss(logits, on)

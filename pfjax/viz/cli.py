@@ -24,7 +24,8 @@ def add_arguments(parser):
     parser.add_argument("--fps", type=float, default=2.0, help="video frames per second (default 2, the keyframe rate)")
     parser.add_argument("--max-frames", type=int, default=None, help="draw only the first N keyframes")
     parser.add_argument("--tile-width", type=int, default=480, help="width of each camera tile in pixels (default 480)")
-    parser.add_argument("--range", type=float, default=55.0, dest="range_m", help="bird's-eye half-width in metres")
+    parser.add_argument("--range", type=float, default=55.0, dest="range_m",
+                        help="half-width of the bird's-eye view in metres (default 55)")
     parser.add_argument("--min-score", type=float, default=0.0, help="hide boxes scored below this")
     parser.add_argument("--metrics", default=None, help="metrics_summary.json (pfjax eval --out) for the summary's bars")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -57,8 +58,10 @@ def run(args) -> int:
 
     from pfjax.errors import DatasetError
     from pfjax.eval.validate import read_results
+    from pfjax.outputs import check_output_dir
     from pfjax.viz.render import render_scene
 
+    check_output_dir(args.out)  # before any work
     if args.max_frames is not None and args.max_frames < 1:
         raise DatasetError("--max-frames must be >= 1", field="max_frames", value=args.max_frames)
     data = read_results(args.results)

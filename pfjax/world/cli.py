@@ -28,7 +28,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenes", type=int, default=4, help="train scenes (default 4)")
     parser.add_argument("--val-scenes", type=int, default=2, help="val scenes (default 2)")
     parser.add_argument("--samples", type=int, default=40, help="keyframes per scene, 2 Hz (default 40)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=int, default=0,
+                        help="world seed: the same seed and options write the same world (default 0)")
     parser.add_argument("--resolution", type=_resolution, default=DEFAULT_RESOLUTION,
                         help="written image size WxH (default %dx%d)" % DEFAULT_RESOLUTION)
     parser.add_argument("--difficulty", choices=("easy", "default", "hard"), default="default",
@@ -41,7 +42,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args) -> int:
     import sys
 
+    from pfjax.outputs import check_output_dir
     from pfjax.world.generate import generate
+
+    check_output_dir(args.out)  # before any work
     try:
         summary = generate(args.out, scenes=args.scenes, val_scenes=args.val_scenes, samples=args.samples,
                            seed=args.seed, resolution=args.resolution, difficulty=args.difficulty,
