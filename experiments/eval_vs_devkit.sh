@@ -3,6 +3,7 @@
 # start, table load, evaluation), 3 runs each; prints both tools' headline metrics.
 # Produced the "Evaluation: pfjax vs the official devkit" table of BENCHMARKS.md:
 #   bash experiments/eval_vs_devkit.sh        (2-core CPU box: tracking 3.2 s vs 131 s)
+#   TASKS=det bash experiments/eval_vs_devkit.sh    (detection only)
 set -euo pipefail
 repo="$(cd "$(dirname "$0")/.." && pwd)"
 work="${WORK:-/tmp/pfjax-evbench}"
@@ -23,22 +24,27 @@ json.dump(sub, open(f"{work}/bench_track.json", "w"))
 json.dump(detection_submission(tokens, recs, tb, np.random.default_rng(1), noise=0.4, fp=300, drop=0.1), open(f"{work}/bench_det.json", "w"))
 print("tracking boxes", sum(len(v) for v in sub["results"].values()), "samples", len(tokens), "annotations", len(recs))
 PY
-for task in track det; do
+tasks="${TASKS:-track det}"
+for task in $tasks; do
   for i in 1 2 3; do
-    /usr/bin/time -f "pfjax $task %e s" pfjax eval --dataroot "$W" --version v1.0-trainval --split val \
+    /usr/bin/time -f "pfjax $task %e s (%U s user)" pfjax eval --dataroot "$W" --version v1.0-trainval --split val \
       --results "$work/bench_$task.json" --json > "$work/pf_$task.json"
   done
 done
 for i in 1 2 3; do
-  /usr/bin/time -f "devkit track %e s" "$DEVKIT_PY" -m nuscenes.eval.tracking.evaluate "$work/bench_track.json" --eval_set val \
-    --dataroot "$W" --version v1.0-trainval --output_dir "$work/dk_track" --render_curves 0 --verbose 0 > /dev/null
-  /usr/bin/time -f "devkit det %e s" "$DEVKIT_PY" -m nuscenes.eval.detection.evaluate "$work/bench_det.json" --eval_set val \
-    --dataroot "$W" --version v1.0-trainval --output_dir "$work/dk_det" --render_curves 0 --plot_examples 0 --verbose 0 > /dev/null
+  case " $tasks " in *" track "*)
+  /usr/bin/time -f "devkit track %e s (%U s user)" "$DEVKIT_PY" -m nuscenes.eval.tracking.evaluate "$work/bench_track.json" --eval_set val \
+    --dataroot "$W" --version v1.0-trainval --output_dir "$work/dk_track" --render_curves 0 --verbose 0 > /dev/null;; esac
+  case " $tasks " in *" det "*)
+  /usr/bin/time -f "devkit det %e s (%U s user)" "$DEVKIT_PY" -m nuscenes.eval.detection.evaluate "$work/bench_det.json" --eval_set val \
+    --dataroot "$W" --version v1.0-trainval --output_dir "$work/dk_det" --render_curves 0 --plot_examples 0 --verbose 0 > /dev/null;; esac
 done
-python - "$work" <<'PY'
+python - "$work" $tasks <<'PY'
 import json, sys
 w = sys.argv[1]
 for t, keys in (("track", ["amota", "amotp", "ids", "fp", "fn", "mota"]), ("det", ["mean_ap", "nd_score"])):
+    if t not in sys.argv[2:]:
+        continue
     a, b = json.load(open(f"{w}/pf_{t}.json")), json.load(open(f"{w}/dk_{t}/metrics_summary.json"))
     print(t, {k: (a[k], b[k]) for k in keys})
 PY

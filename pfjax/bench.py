@@ -13,7 +13,14 @@ parameter counts and FLOPs/frame (cost analysis of the lowered step, no executio
 ``--json`` prints one object: scan_fps, loop_fps, vmap_fps_per_scene ({scenes: frames/s of
 each scene, i.e. total scene-frames/s divided by scenes}), vmap_total_fps ({scenes: total
 scene-frames/s}), peak_rss_mb ({T: MB}), flops_per_frame, matmul_gflops, compile_s, ...
-``--quick``: T=8 scans, vmap 1/2, RSS at T=8 and T=80 (smaller but the same measurements).
+``--quick`` (about a minute on a 2-core CPU, compile included), smaller: T=4 scans, one
+timed run each (vmap: no warm-up run), matmul 1024^2, vmap over 2 scenes against the scan
+(vmap over 1 scene is the scan's work: not compiled again), and one compiled scan serves
+three measurements: first thing in the process (nothing else has run yet, as in the full
+run's fresh subprocesses) it streams 16 frames in chunks of 4, the state carried, giving the
+peak RSS at T=4 and T=16 and the scan's timing (best chunk after the first). FLOPs/frame
+come from the loop's compiled step (no second compile).
+Progress (not with --json): one line per measurement on stderr, ``[done/total elapsed]``.
 """
 from __future__ import annotations
 
@@ -27,9 +34,11 @@ import time
 def add_arguments(p):
     p.add_argument("--quick", action="store_true", help="small, fast run (same measurements)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--config", default="cpu_default")
+    p.add_argument("--config", default="cpu_default",
+                   help="config to measure, NAME or NAME:field=value (default cpu_default)")
     p.add_argument("--paper", action="store_true", help="also paper_s/paper_f params and FLOPs/frame")
-    p.add_argument("--reps", type=int, default=None)
+    p.add_argument("--reps", type=int, default=None,
+                   help="timed repetitions per measurement, the best kept (default 3; 1 with --quick)")
     p.add_argument("--rss-child", type=int, default=None, help=argparse_suppress())
 
 
@@ -126,10 +135,24 @@ def param_count(cfg):
     return int(sum(np.prod(x.shape) for x in jax.tree_util.tree_leaves(shapes)))
 
 
-def _peak_rss_child(cfg_name, T, chunk):
-    """Run in a fresh process: T frames streamed in chunks through one compiled scan."""
+def peak_rss_mb() -> float:
+    """This process's peak resident memory (MB): VmHWM of /proc/self/status where there is one.
+    Not ``ru_maxrss`` there: a process that ``subprocess`` starts (vfork + exec) inherits its
+    parent's peak in it, whatever it uses itself (BENCHMARKS.md, tracker section)."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
     import resource
 
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def _peak_rss_child(cfg_name, T, chunk):
+    """Run in a fresh process: T frames streamed in chunks through one compiled scan."""
     import jax
 
     from pfjax import models, tracker
@@ -146,7 +169,7 @@ def _peak_rss_child(cfg_name, T, chunk):
         del frames, out
         n += chunk
     assert int(state.frame_index) == n
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    return peak_rss_mb()
 
 
 def peak_rss(cfg_name, T, chunk):
@@ -170,33 +193,73 @@ def run(args) -> int:
 
     cfg = get_config(args.config)
     quick = args.quick
-    T = 8 if quick else 40
-    reps = args.reps or (2 if quick else 3)
-    scenes_list = (1, 2) if quick else (1, 2, 4)
-    rss_T = (8, 80) if quick else (40, 400)
-    log = (lambda *a: None) if args.json else (lambda *a: print(*a, file=sys.stderr, flush=True))
+    T = 4 if quick else 40
+    reps = args.reps or (1 if quick else 3)
+    scenes_list = (2,) if quick else (1, 2, 4)  # --quick: the scan above is the 1-scene reference
+    rss_T = (T, 4 * T) if quick else (40, 400)
+    # One line per measurement, each with its count and the time since the start (progress).
+    n_lines = 4 + len(scenes_list) + len(rss_T) + (2 if args.paper else 0)
+    start, done = time.perf_counter(), [0]
+
+    def log(msg):
+        if not args.json:
+            done[0] += 1
+            print(f"[{done[0]}/{n_lines} {time.perf_counter() - start:5.1f} s] {msg}", file=sys.stderr, flush=True)
+
+    if not args.json:
+        print(f"pfjax bench{' --quick' if quick else ''}: {cfg.name}, T={T}, {n_lines} measurements, "
+              f"a line as each is done", file=sys.stderr, flush=True)
     res = dict(config=cfg.name, T=T, cameras=cfg.model.num_cameras, image_size=list(cfg.model.image_size),
                machine=f"{platform.processor() or platform.machine()}, {os.cpu_count()} cpus",
                jax=jax.__version__, backend=jax.default_backend())
+    rng = jax.random.PRNGKey(0)
 
-    res["matmul_gflops"] = matmul_gflops(1024 if quick else 2048)
-    log(f"matmul fp32: {res['matmul_gflops']:.1f} GFLOP/s")
+    if not quick:
+        res["matmul_gflops"] = matmul_gflops(2048)
+        log(f"matmul fp32: {res['matmul_gflops']:.1f} GFLOP/s")
     params = models.init(jax.random.PRNGKey(0), cfg)
     res["params"] = int(sum(np.prod(x.shape) for x in jax.tree_util.tree_leaves(params)))
     frames = synthetic_frames(cfg, T)
-    rng = jax.random.PRNGKey(0)
 
     # Scan: compile separately, then time the compiled executable.
-    t0 = time.perf_counter()
-    compiled = tracker.sequence._track_sequence.lower(params, cfg, frames, rng, None).compile()
-    res["compile_s"] = time.perf_counter() - t0
+    if quick:
+        # The scan that streams a scene (state passed in), compiled once; it gives the peak RSS
+        # at rss_T frames (chunks of T, state carried), measured now, before anything else has
+        # run in this process (what the full run's fresh subprocesses see), and the scan's
+        # timing: the best of the streamed chunks after the first. No process, no compile twice.
+        res["peak_rss_mb"] = {}
+        state0 = tracker.init_state(cfg)
+        t0 = time.perf_counter()
+        compiled = tracker.sequence._track_sequence.lower(params, cfg, frames, rng, state0).compile()
+        res["compile_s"] = time.perf_counter() - t0
+        state, n, chunk_s = state0, 0, []
+        for TT in rss_T:
+            while n < TT:
+                chunk = jax.device_put(synthetic_frames(cfg, T, seed=n))
+                t0 = time.perf_counter()
+                state, out = compiled(params, chunk, rng, state)
+                jax.block_until_ready(out)
+                chunk_s.append(time.perf_counter() - t0)
+                del chunk, out
+                n += T
+            res["peak_rss_mb"][TT] = peak_rss_mb()
+            log(f"peak RSS T={TT}: {res['peak_rss_mb'][TT]:.0f} MB (frames streamed in chunks of {T})")
+        assert int(state.frame_index) == n
+        t_scan = min(chunk_s[1:])
+    else:
+        t0 = time.perf_counter()
+        compiled = tracker.sequence._track_sequence.lower(params, cfg, frames, rng, None).compile()
+        res["compile_s"] = time.perf_counter() - t0
+        dev_frames = jax.device_put(frames)
+        jax.block_until_ready(compiled(params, dev_frames, rng, None))
+        t_scan = _best(lambda: jax.block_until_ready(compiled(params, dev_frames, rng, None)), reps)
     ca = compiled.cost_analysis()
     ca = ca[0] if isinstance(ca, (list, tuple)) else ca
-    dev_frames = jax.device_put(frames)
-    jax.block_until_ready(compiled(params, dev_frames, rng, None))
-    t_scan = _best(lambda: jax.block_until_ready(compiled(params, dev_frames, rng, None)), reps)
     res["scan_fps"] = T / t_scan
     log(f"scan: compile {res['compile_s']:.1f} s, {res['scan_fps']:.2f} frames/s")
+    if quick:
+        res["matmul_gflops"] = matmul_gflops(1024)
+        log(f"matmul fp32: {res['matmul_gflops']:.1f} GFLOP/s")
 
     # Per-frame loop (jit_step compiled by a warm-up frame first).
     t0 = time.perf_counter()
@@ -216,25 +279,33 @@ def run(args) -> int:
         comp = tracker.sequence._track_scenes.lower(params, cfg, fs, rng).compile()
         res["vmap_compile_s"][S] = time.perf_counter() - t0
         dfs = jax.device_put(fs)
-        jax.block_until_ready(comp(params, dfs, rng))
+        if not quick:  # warm-up run (--quick: the first of its timed runs)
+            jax.block_until_ready(comp(params, dfs, rng))
         t = _best(lambda: jax.block_until_ready(comp(params, dfs, rng)), reps)
         res["vmap_total_fps"][S] = S * T / t
         res["vmap_fps_per_scene"][S] = T / t
-        log(f"vmap {S}: {S * T / t:.2f} scene-frames/s total, {T / t:.2f} frames/s per scene")
+        vs_scan = f" ({S * T / t / res['scan_fps']:.2f}x the 1-scene scan)" if quick else ""
+        log(f"vmap {S}: {S * T / t:.2f} scene-frames/s total, {T / t:.2f} frames/s per scene{vs_scan}")
 
     # FLOPs per frame (one compiled step) vs the scan's total.
-    res["flops_per_frame"] = step_flops(cfg, params)
+    if quick:  # the loop's jit_step: lower().compile() finds the executable it compiled
+        frame0 = {k: v[0] for k, v in frames.items()}
+        cs = tracker.jit_step.lower(params, cfg, tracker.init_state(cfg), frame0, rng).compile().cost_analysis()
+        cs = cs[0] if isinstance(cs, (list, tuple)) else cs
+        res["flops_per_frame"] = float(cs.get("flops", float("nan"))) if cs else float("nan")
+    else:
+        res["flops_per_frame"] = step_flops(cfg, params)
     res["scan_flops_cost_analysis"] = float(ca.get("flops", float("nan"))) if ca else float("nan")
     res["achieved_gflops_scan"] = res["flops_per_frame"] * res["scan_fps"] / 1e9
     res["fraction_of_matmul"] = res["achieved_gflops_scan"] / res["matmul_gflops"]
     log(f"FLOPs/frame {res['flops_per_frame'] / 1e9:.2f} G -> {res['achieved_gflops_scan']:.1f} GFLOP/s "
         f"({100 * res['fraction_of_matmul']:.0f}% of matmul)")
 
-    # Peak RSS in fresh processes.
-    res["peak_rss_mb"] = {}
-    for TT in rss_T:
-        res["peak_rss_mb"][TT] = peak_rss(cfg.name, TT, rss_T[0])
-        log(f"peak RSS T={TT}: {res['peak_rss_mb'][TT]:.0f} MB")
+    if not quick:  # peak RSS in fresh processes (--quick measured it above)
+        res["peak_rss_mb"] = {}
+        for TT in rss_T:
+            res["peak_rss_mb"][TT] = peak_rss(cfg.name, TT, rss_T[0])
+            log(f"peak RSS T={TT}: {res['peak_rss_mb'][TT]:.0f} MB")
 
     if args.paper:
         res["paper"] = {}

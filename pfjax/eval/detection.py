@@ -32,11 +32,6 @@ NELEM = 101
 assert set(CLASS_NAMES) == set(DETECTION_CLASSES)
 
 
-def _angle_diff(x, y, period):
-    diff = (x - y + period / 2) % period - period / 2
-    return diff - 2 * np.pi if diff > np.pi else diff
-
-
 def _cummean(x: np.ndarray) -> np.ndarray:
     if np.sum(np.isnan(x)) == len(x):
         return np.ones(len(x))
@@ -54,69 +49,117 @@ def _yaws(boxes) -> np.ndarray:
     """Yaw of each box's rotation (the devkit's ``quaternion_yaw``), vectorised."""
     if not boxes:
         return np.zeros(0)
-    q = np.array([b.rotation for b in boxes], dtype=float)
+    q = np.array([x for b in boxes for x in b.rotation], dtype=float).reshape(len(boxes), 4)
     return quaternion_yaw(q / np.linalg.norm(q, axis=-1, keepdims=True))
 
 
-def class_data(gt: dict, pred: dict, class_name: str) -> dict:
-    """What ``accumulate`` needs for one class, shared by its 4 distance thresholds."""
-    gts = {tok: [b for b in bs if b.name == class_name] for tok, bs in gt.items()}
-    npos = sum(len(v) for v in gts.values())
-    plist = [b for bs in pred.values() for b in bs if b.name == class_name]
-    confs = [b.score for b in plist]
-    order = [i for (_, i) in sorted((v, i) for (i, v) in enumerate(confs))][::-1]
-    plist = [plist[i] for i in order]
-    dists = []  # per prediction (in rank order): xy distances to the GT of its sample, GT order
-    gxy = {tok: np.array([g.translation[:2] for g in v], dtype=float).reshape(-1, 2) for tok, v in gts.items()}
-    for p in plist:
-        g = gxy[p.sample_token]
-        dx, dy = g[:, 0] - p.translation[0], g[:, 1] - p.translation[1]
-        dists.append(np.sqrt(dx * dx + dy * dy))
-    return dict(npos=npos, gts=gts, plist=plist, dists=dists, pyaw=_yaws(plist),
-                gyaw={tok: _yaws(v) for tok, v in gts.items()})
+def _columns(boxes, sample_ids) -> dict:
+    """One class's boxes as arrays (float64, the boxes' own float values)."""
+    n = len(boxes)
+
+    def flat(field, k):  # a flat list of floats converts much faster than a list of tuples
+        return np.array([x for b in boxes for x in getattr(b, field)[:k]], dtype=float).reshape(n, k)
+
+    return dict(n=n, sid=np.asarray(sample_ids, dtype=np.int64), xy=flat("translation", 2), vel=flat("velocity", 2),
+                size=flat("size", 3), yaw=_yaws(boxes), score=np.array([b.score for b in boxes], dtype=float),
+                attr=[b.attribute_name for b in boxes])
+
+
+def split_by_class(gt: dict, pred: dict) -> dict:
+    """class name -> (GT columns in sample order, prediction columns in results order).
+
+    GT boxes are grouped by sample in ``gt``'s order (table order within a sample); predictions
+    keep the results' order (sample by sample, list order), as the devkit's box lists."""
+    sid_of = {tok: i for i, tok in enumerate(gt)}
+    g = {c: ([], []) for c in CLASS_NAMES}
+    p = {c: ([], []) for c in CLASS_NAMES}
+    for table, out in ((gt, g), (pred, p)):
+        for tok, bs in table.items():
+            sid = sid_of[tok]
+            for b in bs:
+                boxes, sids = out[b.name]
+                boxes.append(b)
+                sids.append(sid)
+    return {c: (_columns(*g[c]), _columns(*p[c])) for c in CLASS_NAMES}
+
+
+def class_data(gcol: dict, pcol: dict, max_dist: float) -> dict:
+    """What ``accumulate`` needs for one class, shared by its distance thresholds.
+
+    Predictions are ranked by score (ties: later box first, as the devkit's sort); ``pairs``
+    are every (prediction rank, GT index) of the same sample closer than ``max_dist`` in xy,
+    sorted by rank, then distance, then GT index (the devkit's argmin takes the first)."""
+    order = np.argsort(pcol["score"], kind="stable")[::-1]
+    p = {k: v[order] for k, v in pcol.items() if isinstance(v, np.ndarray)}
+    p.update(n=pcol["n"], attr=[pcol["attr"][i] for i in order.tolist()])
+    # All (prediction, GT of its sample) pairs: GT of sample s are gcol rows off[s]:off[s + 1].
+    n_gt = np.bincount(gcol["sid"], minlength=int(max(gcol["sid"].max(initial=-1), p["sid"].max(initial=-1)) + 1))
+    off = np.concatenate([[0], np.cumsum(n_gt)])
+    cnt = n_gt[p["sid"]]
+    pk = np.repeat(np.arange(p["n"]), cnt)
+    gi = np.repeat(off[p["sid"]] - (np.cumsum(cnt) - cnt), cnt) + np.arange(int(cnt.sum()))
+    dx, dy = gcol["xy"][gi, 0] - p["xy"][pk, 0], gcol["xy"][gi, 1] - p["xy"][pk, 1]
+    dist = np.sqrt(dx * dx + dy * dy)
+    keep = dist < max_dist
+    pk, gi, dist = pk[keep], gi[keep], dist[keep]
+    o = np.lexsort((gi, dist, pk))
+    return dict(npos=gcol["n"], g=gcol, p=p, pairs=(pk[o], gi[o], dist[o]))
+
+
+def _greedy(pairs, n: int, n_gt: int, dist_th: float):
+    """Each prediction in rank order takes its nearest untaken GT closer than dist_th ->
+    (GT index per prediction or -1, its distance)."""
+    pk, gi, dist = pairs
+    sel = dist < dist_th
+    match, best = [-1] * n, [np.inf] * n
+    taken = bytearray(n_gt)
+    last = -1
+    for k, g, d in zip(pk[sel].tolist(), gi[sel].tolist(), dist[sel].tolist()):
+        if k == last or taken[g]:  # k already matched, or g taken: k's next candidate
+            continue
+        taken[g] = 1
+        match[k], best[k], last = g, d, k
+    return np.array(match, np.int64), np.array(best, float)
 
 
 def accumulate(data: dict, class_name: str, dist_th: float) -> dict:
     """The devkit's ``accumulate`` (greedy by score, nearest untaken GT) -> [101] metric arrays."""
     if data["npos"] == 0:
         return _no_predictions()
-    tp, conf, match = [], [], {k: [] for k in TP_METRICS + ("conf",)}
-    taken = {tok: np.zeros(len(v), bool) for tok, v in data["gts"].items()}
-    period = np.pi if class_name == "barrier" else 2 * np.pi
-    for k, (p, d) in enumerate(zip(data["plist"], data["dists"])):
-        tk = taken[p.sample_token]
-        best = np.inf
-        if len(d):
-            dd = np.where(tk, np.inf, d)
-            gi = int(np.argmin(dd))
-            best = dd[gi]
-        is_match = best < dist_th
-        tp.append(1 if is_match else 0)
-        conf.append(p.score)
-        if is_match:
-            tk[gi] = True
-            g = data["gts"][p.sample_token][gi]
-            match["trans_err"].append(best)
-            dv = np.array(p.velocity) - np.array(g.velocity)
-            match["vel_err"].append(np.sqrt(dv[0] * dv[0] + dv[1] * dv[1]))
-            sa, sr = np.array(g.size), np.array(p.size)
-            inter = np.prod(np.minimum(sa, sr))
-            match["scale_err"].append(1 - inter / (np.prod(sa) + np.prod(sr) - inter))
-            match["orient_err"].append(abs(_angle_diff(data["gyaw"][p.sample_token][gi], data["pyaw"][k], period)))
-            match["attr_err"].append(1 - (np.nan if g.attribute_name == "" else float(g.attribute_name == p.attribute_name)))
-            match["conf"].append(p.score)
-    if not match["trans_err"]:
+    g, p = data["g"], data["p"]
+    match, best = _greedy(data["pairs"], p["n"], g["n"], dist_th)
+    is_tp = match >= 0
+    if not is_tp.any():
         return _no_predictions()
-    fp = np.cumsum([1 - t for t in tp]).astype(float)
-    tp = np.cumsum(tp).astype(float)
+    mk = np.flatnonzero(is_tp)  # matched predictions in rank order
+    mg = match[mk]
+    period = np.pi if class_name == "barrier" else 2 * np.pi
+    dv = p["vel"][mk] - g["vel"][mg]
+    sa, sr = g["size"][mg], p["size"][mk]
+    mn = np.minimum(sa, sr)
+    inter = mn[:, 0] * mn[:, 1] * mn[:, 2]
+    diff = (g["yaw"][mg] - p["yaw"][mk] + period / 2) % period - period / 2
+    diff = np.where(diff > np.pi, diff - 2 * np.pi, diff)
+    gattr, pattr = g["attr"], p["attr"]
+    match_err = dict(
+        trans_err=best[mk],
+        vel_err=np.sqrt(dv[:, 0] * dv[:, 0] + dv[:, 1] * dv[:, 1]),
+        scale_err=1 - inter / (sa[:, 0] * sa[:, 1] * sa[:, 2] + sr[:, 0] * sr[:, 1] * sr[:, 2] - inter),
+        orient_err=np.abs(diff),
+        attr_err=np.array([np.nan if gattr[j] == "" else 1 - float(gattr[j] == pattr[k])
+                           for k, j in zip(mk.tolist(), mg.tolist())], dtype=float))
+    fp = np.cumsum(~is_tp).astype(float)
+    tp = np.cumsum(is_tp).astype(float)
     prec = tp / (fp + tp)
     rec = tp / float(data["npos"])
+    conf = p["score"]
     rec_interp = np.linspace(0, 1, NELEM)
     out = dict(recall=rec_interp, precision=np.interp(rec_interp, rec, prec, right=0),
-               confidence=np.interp(rec_interp, rec, np.array(conf), right=0))
+               confidence=np.interp(rec_interp, rec, conf, right=0))
+    mconf = conf[mk]
     for k in TP_METRICS:
-        tmp = _cummean(np.array(match[k]))
-        out[k] = np.interp(out["confidence"][::-1], np.array(match["conf"])[::-1], tmp[::-1])[::-1]
+        tmp = _cummean(match_err[k])
+        out[k] = np.interp(out["confidence"][::-1], mconf[::-1], tmp[::-1])[::-1]
     return out
 
 
@@ -149,9 +192,10 @@ def evaluate_detection(dataroot, version: str, split: str, results, tables: Tabl
     pred = tables.filter_boxes(pred, cfg["class_range"])
     gt = tables.filter_boxes(gt, cfg["class_range"])
     label_aps, label_tp, mds = {}, {}, {}
+    columns = split_by_class(gt, pred)
     for c in CLASS_NAMES:
         label_aps[c] = {}
-        data_c = class_data(gt, pred, c)
+        data_c = class_data(*columns[c], max(cfg["dist_ths"]))
         for th in cfg["dist_ths"]:
             mds[(c, th)] = accumulate(data_c, c, th)
             label_aps[c][th] = calc_ap(mds[(c, th)], cfg["min_recall"], cfg["min_precision"])

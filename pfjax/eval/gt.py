@@ -5,8 +5,9 @@ and ``NuScenes.box_velocity`` of nuscenes-devkit 1.2.0, reading the JSON tables 
 
   * GT boxes are ``sample_annotation`` records (global frame) in table order per sample, class
     from ``instance -> category`` (tracking or detection mapping), ``num_pts = lidar + radar``;
-  * a split is the official scene list (``pfjax/world/nuscenes_splits.json``, the devkit's
-    ``create_splits_scenes``) or, for any other name, ``DATAROOT/VERSION/splits.json``;
+  * a split is read by ``pfjax.data.splits`` (as the loader reads it): ``DATAROOT/VERSION/splits.json``
+    (the devkit's custom splits), ``DATAROOT/splits.json`` (``pfjax world``'s), else the official
+    scene lists (``pfjax/world/nuscenes_splits.json``, the devkit's ``create_splits_scenes``);
   * filters (GT and predictions separately): xy distance to the LIDAR_TOP ego pose
     ``< class_range``, ``num_pts != 0`` (predictions carry -1 unless they give ``num_pts``),
     bicycles/motorcycles whose centre lies in a ``static_object.bicycle_rack`` box.
@@ -14,11 +15,14 @@ and ``NuScenes.box_velocity`` of nuscenes-devkit 1.2.0, reading the JSON tables 
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
 
 from pfjax.classes import category_to_detection_name
+from pfjax.data.splits import split_source
+from pfjax.data.tables import version_dir
 from pfjax.errors import DatasetError
 
 TRACKING_NAMES = ("bicycle", "bus", "car", "motorcycle", "pedestrian", "trailer", "truck")  # devkit order (sorted)
@@ -57,9 +61,7 @@ class Tables:
 
     def __init__(self, dataroot, version: str):
         self.dataroot, self.version = Path(dataroot), version
-        root = self.dataroot / version
-        if not root.is_dir():
-            raise DatasetError("dataset version folder not found", file=str(root))
+        root = version_dir(dataroot, version)
 
         def load(name):
             path = root / f"{name}.json"
@@ -94,28 +96,22 @@ class Tables:
 
     # --- splits ---------------------------------------------------------------------------
     def split_scene_names(self, split: str) -> list:
-        """Scene names of ``split`` as the devkit's ``get_scenes_of_split``."""
+        """Scene names of ``split``: the devkit's ``get_scenes_of_split`` for the official names and
+        for DATAROOT/VERSION/splits.json, plus DATAROOT/splits.json (``pfjax.data.splits``, the
+        reader the loader and ``pfjax data check`` use)."""
         if split in ("train_detect", "train_track"):
-            raise DatasetError("split not supported by pfjax eval", value=split)
-        if split in PREDEFINED_SPLITS:
-            with open(Path(__file__).parent.parent / "world" / "nuscenes_splits.json") as f:
-                return list(json.load(f)[split])
-        path = self.dataroot / self.version / "splits.json"
-        if not path.is_file():
-            raise DatasetError("custom split requested but no splits.json found", file=str(path), value=split)
-        with open(path) as f:
-            splits = json.load(f)
-        if split not in splits:
-            raise DatasetError("split not found in splits.json", file=str(path), value=split)
-        return list(splits[split])
+            raise DatasetError("split not supported by pfjax eval", field="split", value=split)
+        return split_source(self.dataroot, self.version, split)[0]
 
     def split_sample_tokens(self, split: str) -> list:
         """Sample tokens of the split in ``sample`` table order (as ``load_gt`` selects them)."""
-        if split in PREDEFINED_SPLITS:
+        names, source, official = split_source(self.dataroot, self.version, split)
+        if official:
             want = {"train": "trainval", "val": "trainval", "mini_train": "mini", "mini_val": "mini", "test": "test"}
             if not self.version.endswith(want[split]):
-                raise DatasetError(f"split {split} is not compatible with version {self.version}")
-        names = set(self.split_scene_names(split))
+                raise DatasetError(f"split {split} is not compatible with version {self.version}", file=source,
+                                   field="split", value=split)
+        names = set(names)
         return [s["token"] for s in self.sample if self.scenes[s["scene_token"]]["name"] in names]
 
     def scene_sample_chain(self, scene_token: str) -> list:
@@ -136,25 +132,27 @@ class Tables:
             return (float("nan"), float("nan"))
         first = self.anns_by_token[ann["prev"]] if has_prev else ann
         last = self.anns_by_token[ann["next"]] if has_next else ann
-        pos_diff = np.array(last["translation"]) - np.array(first["translation"])
         time_diff = 1e-6 * self.samples[last["sample_token"]]["timestamp"] - 1e-6 * self.samples[first["sample_token"]]["timestamp"]
         if has_next and has_prev:
             max_time_diff *= 2
         if time_diff > max_time_diff:
             return (float("nan"), float("nan"))
-        v = pos_diff / time_diff
-        return (float(v[0]), float(v[1]))
+        (x1, y1), (x0, y0) = last["translation"][:2], first["translation"][:2]
+        if time_diff == 0:  # NumPy's x / 0 (inf or nan), as the devkit
+            v = (np.array([x1, y1]) - np.array([x0, y0])) / time_diff
+            return (float(v[0]), float(v[1]))
+        return (float((x1 - x0) / time_diff), float((y1 - y0) / time_diff))  # the same IEEE operations
 
     def load_gt(self, sample_tokens, task: str) -> dict:
         """sample token -> list[Box] as ``load_gt`` / ``load_gt_of_sample_tokens`` (task 'tracking'|'detection')."""
         out = {}
+        to_name = category_to_tracking_name if task == "tracking" else category_to_detection_name
+        names = {}  # category -> class name (cached)
         for tok in sample_tokens:
             boxes = []
             for a in self.anns[tok]:
-                if task == "tracking":
-                    name = category_to_tracking_name(a["category_name"])
-                else:
-                    name = category_to_detection_name(a["category_name"])
+                cat = a["category_name"]
+                name = names[cat] if cat in names else names.setdefault(cat, to_name(cat))
                 if name is None:
                     continue
                 attr = ""
@@ -176,9 +174,11 @@ class Tables:
             ego = self.ego_translation.get(tok)
             if ego is None:
                 raise DatasetError("sample has no LIDAR_TOP keyframe sample_data (needed for the ego pose)", token=tok)
+            ex, ey = ego[0], ego[1]
             for b in bs:
-                dx, dy = b.translation[0] - ego[0], b.translation[1] - ego[1]
-                b.ego_dist = float(np.sqrt(np.sum(np.array([dx, dy]) ** 2)))
+                dx, dy = b.translation[0] - ex, b.translation[1] - ey
+                # = float(np.sqrt(np.sum(np.array([dx, dy]) ** 2))): the same IEEE operations
+                b.ego_dist = float(math.sqrt(dx * dx + dy * dy))
             bs = [b for b in bs if b.ego_dist < class_range[b.name]]
             bs = [b for b in bs if not b.num_pts == 0]
             racks = [a for a in self.anns[tok] if a["category_name"] == "static_object.bicycle_rack"]

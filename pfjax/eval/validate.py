@@ -2,7 +2,8 @@
 
 Checks (beyond what the devkit asserts): the results cover exactly the split's sample tokens,
 every box has the task's fields, known class names, finite numbers (velocity included),
-no tracking id twice in one sample, at most 500 boxes per sample.
+translation of 3, size of 3 positive, rotation of 4 with a non-zero norm, velocity of 2, a
+score in [0, 1], no tracking id twice in one sample, at most 500 boxes per sample.
 """
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ from pfjax.errors import DatasetError
 from pfjax.eval.gt import TRACKING_NAMES, Box
 
 MAX_BOXES_PER_SAMPLE = 500
+MIN_QUATERNION_NORM = 1e-6  # a rotation quaternion shorter than this has no direction to normalise to
 ATTRIBUTE_NAMES = ("pedestrian.moving", "pedestrian.sitting_lying_down", "pedestrian.standing", "cycle.with_rider",
                    "cycle.without_rider", "vehicle.moving", "vehicle.parked", "vehicle.stopped")
 COMMON_FIELDS = ("sample_token", "translation", "size", "rotation", "velocity")
@@ -55,12 +57,31 @@ def _vector(box, field, n, tok, path):
     if not isinstance(v, (list, tuple)) or len(v) != n:
         raise DatasetError(f"{field} must be a list of {n} numbers", file=path, token=tok, field=field, value=v)
     try:
-        out = tuple(float(x) for x in v)
+        out = tuple(map(float, v))
     except (TypeError, ValueError):
         raise DatasetError(f"{field} must be a list of {n} numbers", file=path, token=tok, field=field, value=v) from None
-    if not all(math.isfinite(x) for x in out) or any(isinstance(x, bool) for x in v):
+    if not all(map(math.isfinite, out)) or bool in map(type, v):  # type(x) is bool: isinstance(x, bool)
         raise DatasetError(f"{field} has a non-finite value", file=path, token=tok, field=field, value=v)
     return out
+
+
+VECTOR_FIELDS = (("translation", 3), ("size", 3), ("rotation", 4), ("velocity", 2))
+
+
+def _vectors(box, tok, path):
+    """translation, size, rotation, velocity as float tuples: the four ``_vector`` calls (which
+    report the first bad field), in one pass over the 12 numbers when all four are good lists."""
+    t, s, r, v = box["translation"], box["size"], box["rotation"], box["velocity"]
+    if (type(t) is list and type(s) is list and type(r) is list and type(v) is list
+            and len(t) == 3 and len(s) == 3 and len(r) == 4 and len(v) == 2):
+        values = t + s + r + v
+        try:
+            out = tuple(map(float, values))
+        except (TypeError, ValueError, OverflowError):
+            out = None
+        if out is not None and all(map(math.isfinite, out)) and bool not in map(type, values):
+            return out[:3], out[3:6], out[6:10], out[10:]
+    return tuple(_vector(box, field, n, tok, path) for field, n in VECTOR_FIELDS)
 
 
 def parse_results(data: dict, sample_tokens: list, task: str, path=None) -> dict:
@@ -98,10 +119,13 @@ def parse_results(data: dict, sample_tokens: list, task: str, path=None) -> dict
             if box["sample_token"] != tok:
                 raise DatasetError("box sample_token differs from its results key", file=path, token=tok,
                                    field="sample_token", value=box["sample_token"])
-            trans = _vector(box, "translation", 3, tok, path)
-            size = _vector(box, "size", 3, tok, path)
-            rot = _vector(box, "rotation", 4, tok, path)
-            vel = _vector(box, "velocity", 2, tok, path)
+            trans, size, rot, vel = _vectors(box, tok, path)
+            if min(size) <= 0:
+                raise DatasetError("size must be three positive numbers (w, l, h in metres)", file=path, token=tok,
+                                   field="size", value=box["size"])
+            if math.sqrt(sum(x * x for x in rot)) < MIN_QUATERNION_NORM:
+                raise DatasetError("rotation quaternion has zero norm", file=path, token=tok, field="rotation",
+                                   value=box["rotation"])
             name_f, score_f = ("tracking_name", "tracking_score") if task == "tracking" else ("detection_name", "detection_score")
             name = box[name_f]
             if name not in names:
@@ -109,6 +133,8 @@ def parse_results(data: dict, sample_tokens: list, task: str, path=None) -> dict
             score = box[score_f]
             if isinstance(score, bool) or not isinstance(score, (int, float)) or not math.isfinite(score):
                 raise DatasetError(f"{score_f} must be a finite number", file=path, token=tok, field=score_f, value=score)
+            if not 0.0 <= score <= 1.0:
+                raise DatasetError(f"{score_f} must lie in [0, 1]", file=path, token=tok, field=score_f, value=score)
             num_pts = -1
             if "num_pts" in box:
                 num_pts = box["num_pts"]
@@ -131,8 +157,6 @@ def parse_results(data: dict, sample_tokens: list, task: str, path=None) -> dict
                 attr = box["attribute_name"]
                 if attr != "" and attr not in ATTRIBUTE_NAMES:
                     raise DatasetError("unknown attribute_name", file=path, token=tok, field="attribute_name", value=attr)
-                if min(size) <= 0:
-                    raise DatasetError("size must be positive", file=path, token=tok, field="size", value=box["size"])
             parsed.append(Box(tok, trans, size, rot, vel, num_pts, name, float(score), tracking_id=tid,
                               attribute_name=attr))
         out[tok] = parsed
