@@ -65,7 +65,8 @@ def reference(env, tiny_world, tmp_path_factory):
     """An uninterrupted run of N steps (checkpoints every 2 steps)."""
     root, _ = tiny_world
     w = tmp_path_factory.mktemp("ref")
-    _train(env, root, w)
+    p = _train(env, root, w)
+    (w.parent / f"{w.name}.stderr").write_text(p.stderr)   # (beside the workdir, not in it)
     return w
 
 
@@ -76,6 +77,17 @@ def test_reference_run_writes_config_metrics_checkpoints(reference):
     assert [m["step"] for m in lines] == list(range(1, N + 1))
     assert all(np.isfinite(m["loss"]) and "refined_cls" in m and "motion" in m for m in lines)
     assert _params(reference)[0] == N
+    # It says what it does (loading, compiling), then ends with one line: the checkpoint, the last metrics.
+    err = (reference.parent / f"{reference.name}.stderr").read_text().splitlines()
+    said = [ln for ln in err if ln.startswith("pfjax train: ") and ": warning:" not in ln]
+    assert [ln.split(":")[1].split()[0] for ln in said[:4]] == ["loading", "2", "initialising", "compiling"], said
+    assert said[4].startswith("pfjax train: compiled in "), said
+    end = said[-1]
+    assert end.startswith(f"pfjax train: finished; saved step {N} to {reference / 'checkpoints' / str(N)}; last step: "), said
+    fields = dict(kv.split("=") for kv in end.split("last step: ")[1].split())
+    assert float(fields["loss"]) == pytest.approx(lines[-1]["loss"], rel=1e-3)
+    assert float(fields["grad_norm"]) == pytest.approx(lines[-1]["grad_norm"], rel=1e-3)
+    assert sum(ln.startswith("pfjax train: finished") for ln in err) == 1
 
 
 @pytest.mark.slow

@@ -13,7 +13,8 @@ Modules, each a plain-JAX piece (Flax stays in pfjax.models):
   resize/crop + optional GridMask per clip with ``lidar2img`` updated).
 * ``step``       -- ``TrainState``, ``init_train_state``, ``clip_loss`` (lax.scan over
   frames), ``batch_loss`` (vmap over clips), ``make_train_step`` (jit, donated state, data
-  parallel over a ``Mesh``), ``make_mesh``, ``put_batch``, ``put_replicated``.
+  parallel over a ``Mesh`` through ``shard_map``), ``make_mesh``, ``local_rows`` (a process's
+  rows of the global batch), ``put_batch``, ``put_replicated``.
 * ``optim``      -- ``make_optimizer`` (AdamW, warmup + cosine, clip, backbone lr x0.1; f0 freezes
   all but ``IMAGE_MODULES``).
 * ``checkpoint`` -- ``Checkpoints`` (orbax, atomic, keep last k), ``load_params`` (--init).

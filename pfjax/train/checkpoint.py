@@ -5,6 +5,12 @@ Saves are synchronous and atomic (orbax writes a temporary directory and renames
 complete), so a run killed at any moment -- also in the middle of a save -- leaves the
 last complete checkpoint as ``latest_step()``; incomplete temporaries are cleaned up on
 the next start. The last ``keep`` checkpoints are kept.
+
+Multi-process (``jax.distributed``): every process makes the same calls; orbax writes each
+checkpoint once for all of them (process 0 the metadata and the final rename, each process
+its own array shards; the replicated training state is written once) into a directory they
+all see, and ``restore`` reads it onto the target's shardings, so a run resumes with any
+process and device count.
 """
 from __future__ import annotations
 
@@ -105,7 +111,7 @@ def _stored_params(path):
     if is_model_dir(path):
         raw = read_params_tree(path)
         return param_shapes(raw), lambda: raw, Path(path) / PARAMS_FILE
-    pdir = _params_dir(path)
+    pdir = _params_dir(Path(path).absolute())   # (orbax reads a relative path as an empty checkpoint)
     try:
         meta = ocp.StandardCheckpointer().metadata(pdir)
         meta = getattr(meta, "item_metadata", meta)
@@ -114,7 +120,9 @@ def _stored_params(path):
         raise DatasetError(f"--init: unreadable checkpoint ({type(e).__name__})", file=str(pdir)) from None
     shapes = {jax.tree_util.keystr(k): tuple(getattr(v, "shape", ()) or ()) for k, v in
               jax.tree_util.tree_leaves_with_path(meta)}
-    return shapes, lambda: ocp.StandardCheckpointer().restore(pdir), pdir
+    # read as host NumPy whatever process count / devices wrote it (each process reads it all)
+    target = jax.tree.map(lambda v: np.zeros(v.shape, v.dtype), meta)
+    return shapes, lambda: ocp.StandardCheckpointer().restore(pdir, target), pdir
 
 
 def load_params(path, abstract_params, *, fill=None, log=None):

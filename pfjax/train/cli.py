@@ -25,16 +25,28 @@ one-line error, exit 2.
 
 Data parallel: the global batch (``train.batch_size`` clips, divisible by the device count)
 is sharded over a 1-D jax.sharding.Mesh of all devices (axis "data"); parameters and
-optimiser state are replicated and jit averages the gradients. Launch:
+optimiser state are replicated, each device computes its own clips (``shard_map``) and the
+gradients are averaged over the mesh. Launch:
 
   * one host, several GPUs: just run the command (all local devices are used);
   * CPU test of the sharding: XLA_FLAGS=--xla_force_host_platform_device_count=4 pfjax train ...
-  * several hosts: run the same command on every host with
-    ``PFJAX_DISTRIBUTED=1`` and JAX's usual variables (JAX_COORDINATOR_ADDRESS=host0:1234,
-    JAX_NUM_PROCESSES=P, JAX_PROCESS_ID=i; or none on Cloud TPU / SLURM, where JAX finds them);
-    ``jax.distributed.initialize()`` is then called first; every host builds the same global
-    batch and contributes its addressable shards; process 0 writes config.json and metrics,
-    orbax coordinates the checkpoint (WORKDIR must be a shared filesystem).
+  * several processes (hosts, or one process per GPU) through JAX's multi-process runtime
+    (``jax.distributed.initialize``; on CPU its collectives go through gloo): the same
+    command in every process plus ``--coordinator HOST:PORT --num-processes N --process-id I``
+    (HOST: process 0's host; or the variables JAX_COORDINATOR_ADDRESS, JAX_NUM_PROCESSES,
+    JAX_PROCESS_ID). Under SLURM (``srun``, SLURM_NTASKS > 1, one task per GPU) none is
+    needed: JAX reads SLURM's variables (JAX_COORDINATOR_PORT picks the port);
+    ``PFJAX_DISTRIBUTED=1`` asks for JAX's detection under other launchers (Open MPI, TPU).
+    The global batch of a step is the same whatever the process count: each process builds
+    only the clips of its own devices' rows (scene images are memory maps of the image
+    cache, so a process reads only its clips' images). Orbax writes every checkpoint once
+    for all processes (WORKDIR must be one shared directory), a run resumes with any
+    process count that divides the batch, process 0 alone writes config.json, metrics and
+    messages, a Ctrl-C stops every process after the same step. A process that dies stops
+    the others within about ``--peer-timeout`` seconds (JAX's heartbeat check; they exit
+    non-zero with JAX's "Terminating process because the JAX distributed service detected
+    fatal errors ..." or pfjax's one-line error); rerun the same commands to resume from the
+    last complete checkpoint.
 """
 from __future__ import annotations
 
@@ -50,6 +62,62 @@ def add_arguments(parser):
     parser.add_argument("--steps", type=int, default=None, help="stop at this global step (default: config's total_steps)")
     parser.add_argument("--init", default=None, help="initialise params from this checkpoint (a workdir, its checkpoints/ or a step dir) or a shipped model dir (params.msgpack + config.json, e.g. pfjax/assets/model)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    g = parser.add_argument_group("several processes or hosts (jax.distributed; README: Training on several GPUs and hosts)")
+    g.add_argument("--coordinator", default=None, metavar="HOST:PORT",
+                   help="process 0's address and a free port, the same in every process (env JAX_COORDINATOR_ADDRESS)")
+    g.add_argument("--num-processes", type=int, default=None, metavar="N", help="number of processes (env JAX_NUM_PROCESSES)")
+    g.add_argument("--process-id", type=int, default=None, metavar="I", help="this process, 0..N-1 (env JAX_PROCESS_ID)")
+    g.add_argument("--peer-timeout", type=int, default=None, metavar="S",
+                   help=f"seconds without a heartbeat after which a process counts as dead and the others stop "
+                        f"(env PFJAX_PEER_TIMEOUT; default {PEER_TIMEOUT})")
+
+
+PEER_TIMEOUT = 30
+# what JAX's SLURM detection (jax._src.clusters.slurm_cluster) reads: set inside an srun job step
+SLURM_VARS = ("SLURM_JOB_ID", "SLURM_STEP_NODELIST", "SLURM_NTASKS", "SLURM_PROCID", "SLURM_LOCALID")
+
+
+def _env_int(name):
+    v = os.environ.get(name)
+    if v in (None, ""):
+        return None
+    try:
+        return int(v)
+    except ValueError:
+        raise ValueError(f"{name} must be an integer, got {v!r}") from None
+
+
+def distributed_options(args):
+    """-> None (one process) or the keyword arguments of ``jax.distributed.initialize``, from
+    the flags, else JAX_COORDINATOR_ADDRESS / JAX_NUM_PROCESSES / JAX_PROCESS_ID, else SLURM's
+    variables (SLURM_NTASKS > 1: JAX detects the rest) or PFJAX_DISTRIBUTED=1 (JAX detects all).
+    Raises ValueError (a one-line message) on an incomplete or inconsistent set."""
+    coordinator = args.coordinator or os.environ.get("JAX_COORDINATOR_ADDRESS") or None
+    n = args.num_processes if args.num_processes is not None else _env_int("JAX_NUM_PROCESSES")
+    pid = args.process_id if args.process_id is not None else _env_int("JAX_PROCESS_ID")
+    timeout = args.peer_timeout if args.peer_timeout is not None else _env_int("PFJAX_PEER_TIMEOUT")
+    timeout = PEER_TIMEOUT if timeout is None else timeout
+    if timeout < 1:
+        raise ValueError(f"--peer-timeout must be >= 1 s, got {timeout}")
+    slurm = all(v in os.environ for v in SLURM_VARS) and (_env_int("SLURM_NTASKS") or 1) > 1
+    detect = slurm or os.environ.get("PFJAX_DISTRIBUTED", "") not in ("", "0")
+    if n is None and pid is None and args.coordinator is None and not detect:
+        return None                                    # (JAX_COORDINATOR_ADDRESS alone: not a request)
+    if n is not None and n < 1:
+        raise ValueError(f"--num-processes must be >= 1, got {n}")
+    if n == 1 and not detect:
+        return None
+    if not detect and None in (coordinator, n, pid):
+        missing = [f for f, v in (("--coordinator HOST:PORT", coordinator), ("--num-processes N", n),
+                                  ("--process-id I", pid)) if v is None]
+        raise ValueError(f"multi-process training needs {', '.join(missing)} as well (or JAX_COORDINATOR_ADDRESS, "
+                         "JAX_NUM_PROCESSES, JAX_PROCESS_ID, or a SLURM job step)")
+    if n is not None and pid is not None and not 0 <= pid < n:
+        raise ValueError(f"--process-id must be in 0..{n - 1}, got {pid}")
+    if coordinator is not None and (":" not in coordinator or not coordinator.rsplit(":", 1)[1].isdigit()):
+        raise ValueError(f"--coordinator must be HOST:PORT, got {coordinator!r}")
+    return dict(coordinator_address=coordinator, num_processes=n, process_id=pid,
+                heartbeat_timeout_seconds=timeout, shutdown_timeout_seconds=timeout)
 
 
 def run(args) -> int:
@@ -70,10 +138,22 @@ def run(args) -> int:
         return fail(f"dataroot does not exist: {args.dataroot}")
     if args.init is not None and not Path(args.init).exists():
         return fail(f"--init checkpoint does not exist: {args.init}")
-    if os.environ.get("PFJAX_DISTRIBUTED"):
-        import jax
-        jax.distributed.initialize()
+    try:
+        dist = distributed_options(args)
+    except ValueError as e:
+        return fail(str(e))
     import jax
+    if dist is not None:
+        if (dist["process_id"] if dist["process_id"] is not None else _env_int("SLURM_PROCID") or 0) == 0:
+            print(f"pfjax train: joining {dist['num_processes'] or 'the'} processes through jax.distributed "
+                  f"(coordinator {dist['coordinator_address'] or 'from the environment'})", file=sys.stderr, flush=True)
+        try:
+            jax.distributed.initialize(**dist)
+        except Exception as e:  # noqa: BLE001 - JAX raises several types (timeout, bad address)
+            return fail(f"jax.distributed.initialize failed ({type(e).__name__}: {str(e).splitlines()[0][:300]})")
+        if jax.process_index() == 0:
+            print(f"pfjax train: {jax.process_count()} processes, {jax.device_count()} devices; if one dies, "
+                  f"the others stop within ~{dist['heartbeat_timeout_seconds']} s", file=sys.stderr)
     if cfg.train.batch_size % jax.device_count():
         return fail(f"batch_size {cfg.train.batch_size} is not divisible by the {jax.device_count()} devices")
     from pfjax.train.loop import train
@@ -83,3 +163,13 @@ def run(args) -> int:
                      log=lambda s: print(s, file=sys.stderr))
     except DatasetError as e:
         return fail(str(e))
+    except jax.errors.JaxRuntimeError as e:
+        if jax.process_count() == 1:
+            raise
+        # A collective (gloo / NCCL) failed: a peer process is gone. Exit now, without the
+        # shutdown barrier that would wait for the dead peer.
+        first = str(e).strip().splitlines()[0][:300]
+        print(f"pfjax train: error: process {jax.process_index()} of {jax.process_count()}: a collective "
+              f"failed, another process stopped ({first}); rerun every process to resume from the last "
+              f"complete checkpoint", file=sys.stderr, flush=True)
+        os._exit(1)

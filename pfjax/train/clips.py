@@ -154,9 +154,12 @@ class ClipSampler:
         return {"frames": {"images": images, "lidar2img": lidar2img, "prev2cur": prev2cur, "timestamp": ts},
                 "targets": targets}
 
-    def batch(self, step: int, *, batch_size: int, seed: int) -> dict:
-        """The ``step``-th batch: dict of [B, L, ...] arrays (deterministic in (seed, step))."""
-        rows = self.index[batch_positions(len(self.index), batch_size, step, seed)]
-        clips = [self.clip(r, np.random.default_rng([seed, step, b, 7])) for b, r in enumerate(rows)]
+    def batch(self, step: int, *, batch_size: int, seed: int, rows=None) -> dict:
+        """The ``step``-th batch: dict of [B, L, ...] arrays (deterministic in (seed, step)).
+        ``rows=(lo, hi)``: only rows lo..hi-1 of that global batch ([hi - lo, L, ...]), each the
+        same as in the whole batch (a process of a multi-process run builds only its own rows)."""
+        lo, hi = (0, batch_size) if rows is None else rows
+        index = self.index[batch_positions(len(self.index), batch_size, step, seed)]
+        clips = [self.clip(index[b], np.random.default_rng([seed, step, b, 7])) for b in range(lo, hi)]
         import jax
         return jax.tree.map(lambda *xs: np.stack(xs), *clips)

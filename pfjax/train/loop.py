@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import resource
 import signal
 import sys
@@ -48,28 +49,86 @@ def _first_bad_term(metrics: dict):
     return "loss"
 
 
+def _any_process(flag: bool) -> bool:
+    """True in every process when ``flag`` is True in any (one small collective per call under
+    multi-process), so every process stops after the same step, e.g. on a Ctrl-C that reached
+    only some of them."""
+    if jax.process_count() == 1:
+        return bool(flag)
+    from jax.experimental import multihost_utils
+    return bool(np.any(multihost_utils.process_allgather(np.asarray(flag, np.int32))))
+
+
+def _barrier(name: str, timeout_s: int = 3600):
+    """Multi-process: wait until every process gets here (the JAX distributed client's barrier,
+    through orbax; a dead process ends the wait through JAX's heartbeat check, not the timeout)."""
+    if jax.process_count() > 1:
+        import orbax.checkpoint as ocp
+        ocp.multihost.get_barrier_sync_fn()(key=name, timeout_ms=timeout_s * 1000)
+
+
+def _metrics_line(m: dict) -> str:
+    """The last step's metrics in one line: the loss, its non-zero terms, grad_norm, speed."""
+    from pfjax.train.step import LOSS_TERMS
+    if not m:
+        return "no step run"
+    terms = " ".join(f"{k}={m[k]:.4g}" for k in LOSS_TERMS if m.get(k))
+    return (f"loss={m['loss']:.4g} {terms} grad_norm={m['grad_norm']:.4g} centre_err={m['centre_err']:.3g}m "
+            f"s_per_step={m['s_per_step']:.3g}").replace("  ", " ")
+
+
 def train(cfg, *, workdir, dataroot=None, version=None, steps=None, init=None, scenes=None,
           progress=True, config_name=None, log=print) -> int:
     """Train ``cfg`` in ``workdir`` until global step ``steps`` (default cfg.train.total_steps).
-    Resumes from the latest checkpoint in ``workdir``. -> exit code (0 ok, 1 non-finite loss)."""
+    Resumes from the latest checkpoint in ``workdir``. -> exit code (0 ok, 1 non-finite loss).
+
+    Under multi-process (``jax.distributed`` initialised first, e.g. by ``pfjax train
+    --num-processes``) every process calls this with the same arguments: each builds only its
+    own rows of every global batch, orbax writes each checkpoint once for all, and process 0
+    alone writes config.json, metrics.jsonl and the progress messages."""
     from pfjax.train import checkpoint, optim, step as S
 
     t = cfg.train
     workdir = Path(workdir)
     lead = jax.process_index() == 0
     total = int(steps if steps is not None else t.total_steps)
+    bar = None
+
+    def say(msg):  # progress messages: process 0 only, above the progress bar
+        if not lead:
+            return
+        if bar is None:
+            log(msg)
+        else:
+            with bar.external_write_mode():
+                log(msg)
 
     # ---------------------------------------------------------------- data
+    t0 = time.perf_counter()
     if scenes is None:
         from pfjax.data import load_scenes
         if dataroot is None or not Path(dataroot).is_dir():
             raise DatasetError("dataroot does not exist", file=str(dataroot))
+        say(f"pfjax train: loading split {t.split} of {dataroot} ({version})")
         scenes = load_scenes(dataroot, version, t.split, loader_config(cfg), progress=progress and lead)
     sampler = make_sampler(cfg, scenes)
     if len(sampler) == 0:
         raise DatasetError("no training clip holds any GT box", file=str(dataroot))
+    mesh = S.make_mesh()
+    if t.batch_size % mesh.size:
+        raise ValueError(f"batch_size {t.batch_size} is not divisible by the {mesh.size} devices")
+    rows = S.local_rows(mesh, t.batch_size)
+    where = f"{mesh.size} device{'s' * (mesh.size > 1)}"
+    if jax.process_count() > 1:
+        where += (f" of {jax.process_count()} processes ({jax.local_device_count()} each; each builds "
+                  f"its {rows[1] - rows[0]} clips of every batch)")
+    say(f"pfjax train: {len(scenes)} scenes, {len(sampler)} training clips ({time.perf_counter() - t0:.1f} s); "
+        f"batch of {t.batch_size} clips over {where}")
 
     # ---------------------------------------------------------------- state
+    # Every process has loaded its data before the first collective (orbax's, next): gloo gives
+    # a new group of processes only a short rendezvous (~30 s), shorter than loading can differ.
+    _barrier("pfjax_train_loaded")
     workdir.mkdir(parents=True, exist_ok=True)
     record = _config_record(cfg, dict(config_name=config_name or cfg.name, dataroot=str(dataroot),
                                       version=version, steps=total, init=str(init) if init else None))
@@ -77,19 +136,22 @@ def train(cfg, *, workdir, dataroot=None, version=None, steps=None, init=None, s
         (workdir / "config.json").write_text(json.dumps(record, indent=2) + "\n")
     S._model()  # import the model outside any trace (its modules hold jnp constants)
     tx = optim.make_optimizer(t, t.total_steps)
-    mesh = S.make_mesh()
+    rep, _ = S.shardings(mesh)
     rng = jax.random.key(cfg.seed)
-    abstract = jax.eval_shape(lambda r: S.init_train_state(cfg, r, tx), rng)
+    # (restored straight onto the mesh, whatever process count / devices wrote the checkpoint)
+    abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=rep),
+                            jax.eval_shape(lambda r: S.init_train_state(cfg, r, tx), rng))
     ckpts = checkpoint.Checkpoints(workdir / "checkpoints", keep=t.keep_checkpoints)
     meta = dict(config_name=config_name or cfg.name)
     start = ckpts.latest_step()
     if start is not None:
         state = ckpts.restore(abstract)
-        log(f"pfjax train: resuming from step {start}")
+        say(f"pfjax train: resuming from step {start}")
     else:
+        say("pfjax train: initialising the model" + (f" from {init}" if init else ""))
         if init:
             fresh = lambda: jax.jit(lambda r: S.init_train_state(cfg, r, tx).params)(rng)  # noqa: E731
-            params = checkpoint.load_params(init, abstract.params, fill=fresh, log=log)
+            params = checkpoint.load_params(init, abstract.params, fill=fresh, log=say)
             state = jax.jit(lambda r, p: S.init_train_state(cfg, r, tx, params=p))(rng, params)
         else:
             state = jax.jit(lambda r: S.init_train_state(cfg, r, tx))(rng)
@@ -107,44 +169,63 @@ def train(cfg, *, workdir, dataroot=None, version=None, steps=None, init=None, s
     stop = {"sigint": False}
     old_handler = signal.getsignal(signal.SIGINT)
     signal.signal(signal.SIGINT, lambda *_: stop.__setitem__("sigint", True))
-    bar = None
-    if progress and lead:
-        from tqdm import tqdm
-        bar = tqdm(total=total, initial=start, desc=f"train {cfg.name}", unit="step", dynamic_ncols=True)
-    code, step = 0, start
+    code, step, m, interrupted = 0, start, {}, False
+
+    def next_batch(s):
+        return S.put_batch(sampler.batch(s, batch_size=t.batch_size, seed=cfg.seed, rows=rows), mesh,
+                           batch_size=t.batch_size)
+
+    batch = None
+    if step < total:
+        say(f"pfjax train: compiling the training step ({cfg.name}: {t.clip_len}-frame clips, batch "
+            f"{t.batch_size})")
+        tc = time.perf_counter()
+        batch = next_batch(step)
+        step_fn = step_fn.lower(state, batch).compile()
+        # Every process has compiled before any runs the step (its first collectives: see above).
+        _barrier("pfjax_train_compiled")
+        say(f"pfjax train: compiled in {time.perf_counter() - tc:.1f} s; training from step {step} to {total}")
+        if progress and lead:
+            from tqdm import tqdm
+            bar = tqdm(total=total, initial=step, desc=f"train {cfg.name}", unit="step", dynamic_ncols=True)
     try:
-        with open(metrics_path, "a") if lead else open("/dev/null", "w") as mf:
+        with open(metrics_path, "a") if lead else open(os.devnull, "w") as mf:
             tick = time.perf_counter()
             while step < total:
-                batch = S.put_batch(sampler.batch(step, batch_size=t.batch_size, seed=cfg.seed), mesh)
+                batch = next_batch(step) if batch is None else batch
                 state, metrics = step_fn(state, batch)
+                batch = None
                 m = {k: float(v) for k, v in jax.device_get(metrics).items()}
                 step += 1
                 now = time.perf_counter()
                 dt, tick = now - tick, now
                 if not math.isfinite(m["loss"]):
                     term = _first_bad_term(m)
-                    log(f"pfjax train: non-finite loss at step {step}: {term} = {m[term]} "
+                    say(f"pfjax train: non-finite loss at step {step}: {term} = {m[term]} "
                         f"(loss = {m['loss']}); stopped, last good checkpoint: step {ckpts.latest_step()}")
                     code = 1
                     break
+                m.update(s_per_step=dt, clips_per_s=t.batch_size / dt)
                 if step % t.log_every == 0 or step == total:
                     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB on Linux
-                    mf.write(json.dumps(dict(step=step, **m, s_per_step=dt, clips_per_s=t.batch_size / dt,
-                                             peak_rss_mb=rss)) + "\n")
+                    mf.write(json.dumps(dict(step=step, **m, peak_rss_mb=rss)) + "\n")
                     mf.flush()
                 if bar is not None:
                     bar.update(1)
                     bar.set_postfix(loss=f"{m['loss']:.3f}", clips_s=f"{t.batch_size / dt:.2f}")
-                if stop["sigint"]:
+                if _any_process(stop["sigint"]):
+                    interrupted = True
                     break
                 if step % t.checkpoint_every == 0:
                     ckpts.save(state, meta)
                     tick = time.perf_counter()
         if code == 0:
-            ckpts.save(state, meta)
-            if stop["sigint"]:
-                log(f"pfjax train: interrupted; saved step {step} to {ckpts.directory}")
+            saved = ckpts.save(state, meta)
+            what = "interrupted; saved" if interrupted else "finished; saved"
+            if bar is not None:
+                bar.close()
+                bar = None
+            say(f"pfjax train: {what} step {saved} to {ckpts.directory / str(saved)}; last step: {_metrics_line(m)}")
     finally:
         if bar is not None:
             bar.close()

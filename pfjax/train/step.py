@@ -145,23 +145,44 @@ def clip_loss(params, cfg, clip, rng, *, model=None):
     return loss, aux
 
 
+# How each per-batch statistic combines over the devices' shares of a batch.
+_REDUCE = dict({k: "mean" for k in LOSS_TERMS}, num_pos="sum", num_tracks="sum", centre_err_sum="sum",
+               centre_err_max="max", overflow="max")
+
+
+def _finish(stats, axis_name=None):
+    """Batch statistics -> metrics; with ``axis_name`` (inside ``shard_map``) ``stats`` are one
+    device's share and the metrics those of the global batch."""
+    if axis_name is not None:
+        ops = dict(mean=jax.lax.pmean, sum=jax.lax.psum, max=jax.lax.pmax)
+        stats = {k: ops[_REDUCE[k]](v, axis_name) for k, v in stats.items()}
+    out = {k: stats[k] for k in LOSS_TERMS}
+    out.update(num_pos=stats["num_pos"], num_tracks=stats["num_tracks"],
+               centre_err=stats["centre_err_sum"] / jnp.maximum(stats["num_pos"], 1),
+               centre_err_max=stats["centre_err_max"], overflow=stats["overflow"] > 0)
+    return out
+
+
+def _batch_stats(params, cfg, batch, rng, *, model=None, offset=0):
+    """-> (mean loss, statistics) of the clips of ``batch``; clip b uses fold_in(rng, offset + b)
+    (``offset``: the global index of the first row, under ``shard_map``)."""
+    b = batch["frames"]["images"].shape[0]
+    rngs = jax.vmap(lambda i: jax.random.fold_in(rng, offset + i))(jnp.arange(b))
+    loss, aux = jax.vmap(lambda c, r: clip_loss(params, cfg, c, r, model=model))(batch, rngs)
+    stats = {k: aux[k].mean() for k in LOSS_TERMS}
+    stats.update(num_pos=aux["num_pos"].sum(), num_tracks=aux["num_tracks"].sum(),
+                 centre_err_sum=aux["centre_err_sum"].sum(), centre_err_max=aux["centre_err_max"].max(),
+                 overflow=aux["overflow"].any().astype(jnp.int32))
+    return loss.mean(), stats
+
+
 def batch_loss(params, cfg, batch, rng, *, model=None):
     """Mean over the B clips of a batch ([B, L, ...]); clip b uses fold_in(rng, b)."""
-    b = batch["frames"]["images"].shape[0]
-    rngs = jax.vmap(lambda i: jax.random.fold_in(rng, i))(jnp.arange(b))
-    loss, aux = jax.vmap(lambda c, r: clip_loss(params, cfg, c, r, model=model))(batch, rngs)
-    mean_err = aux["centre_err_sum"].sum() / jnp.maximum(aux["num_pos"].sum(), 1)
-    out = {k: aux[k].mean() for k in LOSS_TERMS}
-    out.update(num_pos=aux["num_pos"].sum(), num_tracks=aux["num_tracks"].sum(), centre_err=mean_err,
-               centre_err_max=aux["centre_err_max"].max(), overflow=aux["overflow"].any())
-    return loss.mean(), out
+    loss, stats = _batch_stats(params, cfg, batch, rng, model=model)
+    return loss, _finish(stats)
 
 
-def image_batch_loss(params, cfg, batch, rng, *, model=None):
-    """Stage f0, monocular pretraining of the image branch (the released code starts from a
-    backbone pretrained for monocular 3-D detection, FCOS3D; none exists here): the auxiliary 2-D
-    loss of pfjax.train.aux2d on the first frame of each clip, nothing else. Mean over the B clips;
-    the other loss terms are reported as 0."""
+def _image_stats(params, cfg, batch, rng, *, model=None, offset=0):
     model = model or _model()
     frames = jax.tree.map(lambda x: x[:, 0], batch["frames"])       # [B, N, ...]
     targets = jax.tree.map(lambda x: x[:, 0], batch["targets"])
@@ -169,19 +190,46 @@ def image_batch_loss(params, cfg, batch, rng, *, model=None):
     logits = model.image_forward(params, cfg, frames["images"].reshape((b * n,) + frames["images"].shape[2:]))
     logits = logits.reshape((b, n) + logits.shape[1:])              # [B, N, h, w, 10 + 1]
     loss = jax.vmap(lambda lg, l2i, tg: aux_2d_term(lg, tg, l2i, cfg))(logits, frames["lidar2img"], targets).mean()
-    zero = jnp.zeros((), jnp.float32)
-    out = {k: zero for k in LOSS_TERMS}
-    out.update(aux_2d=loss, num_pos=jnp.zeros((), jnp.int32), num_tracks=jnp.zeros((), jnp.int32),
-               centre_err=zero, centre_err_max=zero, overflow=jnp.zeros((), bool))
-    return loss, out
+    zero, izero = jnp.zeros((), jnp.float32), jnp.zeros((), jnp.int32)
+    stats = {k: zero for k in LOSS_TERMS}
+    stats.update(aux_2d=loss, num_pos=izero, num_tracks=izero, centre_err_sum=zero, centre_err_max=zero,
+                 overflow=izero)
+    return loss, stats
 
 
-def train_step(state: TrainState, batch, *, cfg, tx, model=None):
+def image_batch_loss(params, cfg, batch, rng, *, model=None):
+    """Stage f0, monocular pretraining of the image branch (the released code starts from a
+    backbone pretrained for monocular 3-D detection, FCOS3D; none exists here): the auxiliary 2-D
+    loss of pfjax.train.aux2d on the first frame of each clip, nothing else. Mean over the B clips;
+    the other loss terms are reported as 0."""
+    loss, stats = _image_stats(params, cfg, batch, rng, model=model)
+    return loss, _finish(stats)
+
+
+def train_step(state: TrainState, batch, *, cfg, tx, model=None, mesh=None):
+    """One optimiser step on the global batch. With ``mesh`` (1-D, axis "data") the loss and
+    its gradient run under ``shard_map``: each device computes its own clips with no
+    communication (the matchers' data-dependent loops stay on their device), then the loss,
+    the metrics and the gradients are averaged over the mesh -- a few collectives per step, not
+    one per matcher iteration as when jit partitions the whole batch itself."""
     import optax
 
     rng = jax.random.fold_in(jax.random.wrap_key_data(state.rng), state.step)
-    loss_fn = image_batch_loss if cfg.train.stage == "f0" else batch_loss
-    (loss, aux), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params, cfg, batch, rng, model=model)
+    stats_fn = _image_stats if cfg.train.stage == "f0" else _batch_stats
+    grad_fn = jax.value_and_grad(stats_fn, has_aux=True)
+    if mesh is None or mesh.size == 1:   # (one device: the same step without shard_map, cheaper to compile)
+        (loss, stats), grads = grad_fn(state.params, cfg, batch, rng, model=model)
+        aux = _finish(stats)
+    else:
+        from jax.sharding import PartitionSpec as P
+
+        def local(params, shard, key):
+            offset = jax.lax.axis_index("data") * shard["frames"]["images"].shape[0]
+            (loss, stats), grads = grad_fn(params, cfg, shard, key, model=model, offset=offset)
+            return jax.lax.pmean(loss, "data"), _finish(stats, "data"), jax.lax.pmean(grads, "data")
+        # (check_vma=False: optax's Hungarian starts its loops from fresh, unvarying carries)
+        loss, aux, grads = jax.shard_map(local, mesh=mesh, in_specs=(P(), P("data"), P()), out_specs=P(),
+                                         check_vma=False)(state.params, batch, rng)
     updates, opt_state = tx.update(grads, state.opt_state, state.params)
     params = optax.apply_updates(state.params, updates)
     metrics = dict(aux, loss=loss, grad_norm=optax.global_norm(grads))
@@ -190,10 +238,13 @@ def train_step(state: TrainState, batch, *, cfg, tx, model=None):
 
 # ---------------------------------------------------------------------------------------
 # Data parallel: the batch is sharded over a 1-D mesh axis "data", the state replicated;
-# jit inserts the gradient all-reduce (the mean over B spans devices).
+# the loss runs per device under shard_map and the gradients are averaged over the mesh.
 # ---------------------------------------------------------------------------------------
 def make_mesh(devices=None):
+    """1-D mesh (axis "data") over ``devices`` (default: every device of every process), ordered
+    by (process, id) so each process's devices hold one contiguous block of the batch rows."""
     devices = jax.devices() if devices is None else devices
+    devices = sorted(devices, key=lambda d: (d.process_index, d.id))
     return jax.sharding.Mesh(np.asarray(devices), ("data",))
 
 
@@ -208,7 +259,7 @@ def make_train_step(cfg, tx, *, mesh=None, model=None, donate: bool = True):
     import functools
     from pfjax.models.pftrack import compiler_options
 
-    fn = functools.partial(train_step, cfg=cfg, tx=tx, model=model)
+    fn = functools.partial(train_step, cfg=cfg, tx=tx, model=model, mesh=mesh)
     kw = dict(donate_argnums=(0,) if donate else (), compiler_options=compiler_options())   # test suite: -O0
     if mesh is not None:
         rep, data = shardings(mesh)
@@ -216,11 +267,37 @@ def make_train_step(cfg, tx, *, mesh=None, model=None, donate: bool = True):
     return jax.jit(fn, **kw)
 
 
-def put_batch(batch, mesh):
-    """Host batch (every process holds the same global batch) -> global arrays sharded on "data".
-    Multi-host safe: each process only materialises its addressable shards."""
+def local_rows(mesh, batch_size: int) -> tuple[int, int]:
+    """(lo, hi): the rows of a global batch of ``batch_size`` that this process's devices hold
+    on ``mesh`` (one contiguous block with ``make_mesh``'s device order; all rows on one process)."""
     _, data = shardings(mesh)
-    return jax.tree.map(lambda x: jax.make_array_from_callback(x.shape, data, lambda idx: x[idx]), batch)
+    spans = sorted({idx[0].indices(batch_size)[:2] for idx in data.addressable_devices_indices_map((batch_size,)).values()})
+    lo, hi = spans[0][0], spans[-1][1]
+    covered = sum(b - a for a, b in spans)
+    if covered != hi - lo:
+        raise ValueError(f"this process's batch rows are not one block: {spans}")
+    return lo, hi
+
+
+def put_batch(batch, mesh, batch_size=None):
+    """Host batch -> global arrays sharded on "data"; each process materialises only its
+    addressable shards. ``batch_size=None``: ``batch`` is the whole global batch (the same in
+    every process). Otherwise ``batch`` holds only this process's rows of a global batch of
+    ``batch_size`` (``local_rows(mesh, batch_size)``, in order): multi-process data loading."""
+    _, data = shardings(mesh)
+    if batch_size is None:
+        return jax.tree.map(lambda x: jax.make_array_from_callback(x.shape, data, lambda idx: x[idx]), batch)
+    lo, hi = local_rows(mesh, batch_size)
+
+    def put(x):
+        if x.shape[0] != hi - lo:
+            raise ValueError(f"local batch has {x.shape[0]} rows, this process holds rows {lo}..{hi - 1}")
+
+        def shard(idx):
+            a, b, _ = idx[0].indices(batch_size)
+            return x[(slice(a - lo, b - lo),) + tuple(idx[1:])]
+        return jax.make_array_from_callback((batch_size,) + x.shape[1:], data, shard)
+    return jax.tree.map(put, batch)
 
 
 def put_replicated(tree, mesh):
