@@ -1,4 +1,4 @@
-"""Measure tracker throughput, compile time, memory and FLOPs (issue 3, BENCHMARKS.md).
+"""Measure tracker throughput, compile time, memory and FLOPs (BENCHMARKS.md "Tracker throughput").
 
     pfjax bench [--quick] [--json] [--config cpu_default] [--paper]
 

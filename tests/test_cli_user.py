@@ -417,7 +417,7 @@ def test_every_option_has_help(command):
     assert missing == []
 
 
-@pytest.mark.parametrize("command", ["demo", "world", "data", "track", "eval", "viz"])
+@pytest.mark.parametrize("command", ["demo", "world", "data", "track", "eval", "viz", "bench", "train", "convert"])
 def test_help_cites_nothing_a_user_cannot_open(command):
     parser = cli.build_parser(command)
     sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices[command]

@@ -1,4 +1,4 @@
-"""Train PF-Track (PFTRACK.md §6): stage f1 (single-frame detector, all queries fresh), then
+"""Train PF-Track (the paper's two-stage recipe): stage f1 (single-frame detector, all queries fresh), then
 stage f3 (3-frame clips, the tracker), initialised from f1.
 
     pfjax train --config f1 --dataroot D --version v1.0-trainval --workdir runs/f1
