@@ -91,8 +91,7 @@ def train_stage(name, workdir, config, world, *, deadline, calibrate, min_steps,
     t0 = time.time()
     extra = ["--init", init] if init else []
     common = ["--dataroot", world, "--version", V, "--workdir", workdir, "--no-progress", *extra]
-    done = metrics(workdir)
-    if done and (workdir / "done").exists():
+    if (workdir / "done").exists():
         return json.loads((workdir / "done").read_text())
     steps = max_steps   # (None: the config's own total_steps)
     if calibrate:   # (0: no calibration, max_steps at once)

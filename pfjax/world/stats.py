@@ -16,14 +16,14 @@ from pathlib import Path
 import numpy as np
 
 from pfjax.classes import CLASS_RANGE, TRACKING_CLASSES, category_to_detection_name
-from pfjax.geometry import quaternion_to_matrix
+from pfjax.data.splits import split_source
+from pfjax.geometry import quaternion_yaw
 
 VEHICLES = ("car", "truck", "bus", "trailer", "construction_vehicle")
 
 
 def _yaw(q) -> float:
-    r = quaternion_to_matrix(np.asarray(q, float))
-    return float(np.arctan2(r[1, 0], r[0, 0]))
+    return float(quaternion_yaw(np.asarray(q, float)))
 
 
 def world_stats(dataroot, version: str = "v1.0-trainval", split: str | None = None) -> dict:
@@ -31,9 +31,9 @@ def world_stats(dataroot, version: str = "v1.0-trainval", split: str | None = No
     root = Path(dataroot) / version
     load = lambda t: json.loads((root / f"{t}.json").read_text())  # noqa: E731
     scenes = load("scene")
-    if split is not None:
-        splits = json.loads((Path(dataroot) / "splits.json").read_text())
-        scenes = [s for s in scenes if s["name"] in set(splits[split])]
+    if split is not None:   # (the loader's reader: VERSION/splits.json, splits.json, the official lists)
+        wanted = set(split_source(dataroot, version, split)[0])
+        scenes = [s for s in scenes if s["name"] in wanted]
     samples = {s["token"]: s for s in load("sample")}
     ego = {e["token"]: e for e in load("ego_pose")}
     sample_ego = {}
