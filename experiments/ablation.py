@@ -16,7 +16,7 @@ full       (the f3 config)                                       all; all withou
 QR = ``query_refinement`` (cross-frame and cross-object attention, both on), TR =
 ``track_refinement`` (refined cls/reg heads; off: the boxes of the last decoder layer),
 Pred = ``prediction`` (motion head; off: queries propagate by the decoded velocity), Ext =
-``extension``. Extension is inference-only (training has no extended tracks, PFTRACK.md §6),
+``extension``. Extension is inference-only (training has no extended tracks, docs/METHOD.md §6.2),
 so +Pred and +Pred+Ext are one trained model evaluated twice, as are "all" and "all without
 Ext" (the paper's 0.391 / 471 row of its other tables). "+QR+TR+Ext" extends along constant-
 velocity forecasts; the paper's "Velo Prop" (0.382 / 192) trained the motion head but propagated
@@ -24,7 +24,7 @@ by velocity, which pfjax does not model, so it is only comparable in spirit. Eac
 the f1 params its modules share (``pfjax train --init`` reads the common arrays).
 
     # real runs (the lead; f3 takes ~12 s/step on this CPU -> ~30 min per 150-step variant plus eval):
-    nice -n 19 python experiments/ablation.py --f1 /work/runs/f1_q500 --runs-dir /work/runs/variants --steps 150
+    nice -n 19 python experiments/ablation.py --f1 runs/f1_q500 --runs-dir runs/variants --steps 150
     nice -n 19 python experiments/ablation.py --eval-only --steps 150          # re-evaluate existing runs
     # a weak model whose scores stay under record_threshold (0.4) emits nothing; for a diagnostic:
     nice -n 19 python experiments/ablation.py --eval-only --steps 150 --eval-overrides record_threshold=0.3
@@ -32,12 +32,12 @@ the f1 params its modules share (``pfjax train --init`` reads the common arrays)
 Writes experiments/results/ablation.{json,md}. Paper (nuScenes val, PF-Track-S) beside each row.
 Result, 2026-12-17, 2-vCPU AMD EPYC CPU box (beside the test suite), 45 min wall (5 trainings of
 7-9 min, 8 evaluations of ~1 min), every variant 100 f3 steps (lr 2e-4, the f3 default) from the
-f1 detector of session 10 (val mAP 0.10), tracked with record_threshold 0.3 (at the released 0.4
+f1 detector f1_sh step 1200 (val mAP 0.10), tracked with record_threshold 0.3 (at the released 0.4
 these models start almost no track):
 
     B="f3:multiview_pe=False,point_sampling=True,point_sampling_layers=True,fp_tracks=8"
-    python experiments/ablation.py --base "$B" --f1 /work/runs/f1_sh/checkpoints/1200 \
-        --runs-dir /work/runs/abl100 --steps 100 --eval-overrides record_threshold=0.3
+    python experiments/ablation.py --base "$B" --f1 runs/f1_sh/checkpoints/1200 \
+        --runs-dir runs/abl100 --steps 100 --eval-overrides record_threshold=0.3
 
 | row | AMOTA | AMOTP | RECALL | MOTA | IDS | boxes | paper AMOTA / AMOTP / IDS |
 |---|---|---|---|---|---|---|---|
@@ -58,10 +58,10 @@ follow their objects (experiments/track_drift.py) and an extended box is soon of
 
 Smoke test, 2026-12-13, 2-vCPU Xeon box (shared): every run of this table trains 2 steps of
 ``tiny_f3`` + its overrides from a 2-step tiny_f1 run and evaluates end to end on a tiny world
-(``pfjax world --out /tmp/tw --scenes 2 --val-scenes 2 --samples 8 --resolution 200x112 --seed 5``):
+(``pfjax world --out tw --scenes 2 --val-scenes 2 --samples 8 --resolution 200x112 --seed 5``):
 
-    python experiments/ablation.py --base tiny_f3 --f1 /tmp/tw_runs/f1 --runs-dir /tmp/tw_runs/v \
-        --steps 2 --dataroot /tmp/tw --eval-dataroot /tmp/tw --out-dir /tmp/tw_results
+    python experiments/ablation.py --base tiny_f3 --f1 tw_runs/f1 --runs-dir tw_runs/v \
+        --steps 2 --dataroot tw --eval-dataroot tw --out-dir tw_results
 
 (47 min wall, 5 trainings of ~6-10 min each (compiles, on a CPU shared with two other jobs).)
 A 2-step tiny model emits no box above 0.4, so its metrics are all 0; with ``--eval-only

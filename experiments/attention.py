@@ -15,18 +15,18 @@ no_qr             query_refinement=False                      none (TR and Pred 
 The paper has no "none" row (its ablation's QR-off rows also drop TR). Each variant starts from
 the f1 params its modules share. "full" is shared with ablation.py.
 
-    nice -n 19 python experiments/attention.py --f1 /work/runs/f1_q500 --runs-dir /work/runs/variants --steps 150
+    nice -n 19 python experiments/attention.py --f1 runs/f1_q500 --runs-dir runs/variants --steps 150
     nice -n 19 python experiments/attention.py --eval-only --steps 150
     python experiments/attention.py --base tiny_f3 ...                     # smoke test, see ablation.py
 
 Writes experiments/results/attention.{json,md}. Paper (PF-Track-S) beside each row.
 Result, 2026-12-17, 2-vCPU AMD EPYC CPU box, 31 min wall (3 trainings of 7-8 min; "full" reused
-from ablation.py), every run 100 f3 steps from the session-10 f1 detector, tracked with
+from ablation.py), every run 100 f3 steps from the f1 detector f1_sh step 1200, tracked with
 record_threshold 0.3 (see ablation.py):
 
     B="f3:multiview_pe=False,point_sampling=True,point_sampling_layers=True,fp_tracks=8"
-    python experiments/attention.py --base "$B" --f1 /work/runs/f1_sh/checkpoints/1200 \
-        --runs-dir /work/runs/abl100 --steps 100 --eval-overrides record_threshold=0.3
+    python experiments/attention.py --base "$B" --f1 runs/f1_sh/checkpoints/1200 \
+        --runs-dir runs/abl100 --steps 100 --eval-overrides record_threshold=0.3
 
 | row | AMOTA | AMOTP | RECALL | MOTA | IDS | boxes | paper AMOTA / AMOTP / IDS |
 |---|---|---|---|---|---|---|---|
@@ -46,10 +46,10 @@ neither (track refinement and the motion head still on) the model emits a sixth 
 
 Smoke test, 2026-12-13, 2-vCPU Xeon box (shared): every run of this table trains 2 steps of
 ``tiny_f3`` + its overrides from a 2-step tiny_f1 run and evaluates end to end on a tiny world
-(``pfjax world --out /tmp/tw --scenes 2 --val-scenes 2 --samples 8 --resolution 200x112 --seed 5``):
+(``pfjax world --out tw --scenes 2 --val-scenes 2 --samples 8 --resolution 200x112 --seed 5``):
 
-    python experiments/attention.py --base tiny_f3 --f1 /tmp/tw_runs/f1 --runs-dir /tmp/tw_runs/v \
-        --steps 2 --dataroot /tmp/tw --eval-dataroot /tmp/tw --out-dir /tmp/tw_results
+    python experiments/attention.py --base tiny_f3 --f1 tw_runs/f1 --runs-dir tw_runs/v \
+        --steps 2 --dataroot tw --eval-dataroot tw --out-dir tw_results
 
 (37 min wall, 3 trainings ("full" reused from ablation.py).)
 A 2-step tiny model emits no box above 0.4, so its metrics are all 0; with ``--eval-only

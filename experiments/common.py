@@ -17,7 +17,6 @@ to the modules the evaluation config uses.
 from __future__ import annotations
 
 import argparse
-import functools
 import json
 import math
 import os
@@ -38,7 +37,7 @@ _SCENES, _TABLES, _PARAMS = {}, {}, {}
 def recorded_config(path):
     """The config a training run recorded (``path``: the workdir, its checkpoints/ or one step
     directory): the full Config from WORKDIR/config.json, else its name, else None."""
-    from pfjax.tracker.run import recorded_config as recorded
+    from pfjax.models.load import recorded_config as recorded
     return recorded(Path(path).resolve())
 
 
@@ -64,34 +63,12 @@ def checkpoint_steps(path) -> list[int]:
 def make_config(config=None, overrides=None, default=None):
     """A Config from a Config, a name ("f3:max_age=3,extension=False"), overrides of ``default``
     (":record_threshold=0.3", as ``pfjax track --config``) or None (= ``default``, a Config or a
-    name), with ``overrides`` (dict) on top."""
-    from pfjax.configs import Config, apply_overrides, get_config, override
+    name), with ``overrides`` (dict) on top (pfjax.models.load.resolve_config)."""
+    from pfjax.configs import override
+    from pfjax.models.load import resolve_config
 
-    extra = ""
-    if isinstance(config, str) and config.startswith(":"):
-        config, extra = None, config[1:]
-    config = config or default or "cpu_default"
-    cfg = apply_overrides(config if isinstance(config, Config) else get_config(config), extra)
+    cfg = resolve_config(config, default)
     return override(cfg, **overrides) if overrides else cfg
-
-
-def _prune(params, abstract):
-    """Keep the subtree of ``params`` that ``abstract`` (the eval config's tree) has."""
-    if not isinstance(abstract, dict):
-        return params
-    missing = sorted(set(abstract) - set(params))
-    if missing:
-        raise KeyError(f"checkpoint lacks parameters {missing} that this config needs")
-    return {k: _prune(params[k], v) for k, v in abstract.items()}
-
-
-@functools.lru_cache(maxsize=None)
-def abstract_params(cfg):
-    """Parameter shapes of ``cfg`` (traced once per config)."""
-    import jax
-
-    from pfjax import models
-    return jax.eval_shape(lambda r: models.init(r, cfg), jax.random.PRNGKey(0))
 
 
 def resolve_checkpoint(path) -> Path:
@@ -104,31 +81,26 @@ def resolve_checkpoint(path) -> Path:
 
 
 def load_model(checkpoint, cfg):
-    """-> (params for ``cfg``, step). Read with the run's recorded config (its modules), pruned to
-    ``cfg``'s; loaded once per process and step directory (a run still training may save newer ones)."""
-    from pfjax.train.checkpoint import load_params
+    """-> (params for ``cfg``, step), by pfjax.models.load.load_model (arrays ``cfg`` does not run are left
+    out); loaded once per process, step directory and config (a run still training may save newer ones)."""
+    from pfjax.models.load import load_model as load
 
     path = resolve_checkpoint(checkpoint).resolve()
-    rec = recorded_config(path)
-    train_cfg = make_config(rec) if rec else cfg
-    key = (str(path), train_cfg)
+    key = (str(path), cfg)
     if key not in _PARAMS:
-        _PARAMS[key] = load_params(path, abstract_params(train_cfg))
-    step = int(path.name) if path.name.isdigit() else None
-    return _prune(_PARAMS[key], abstract_params(cfg)), step
+        _PARAMS[key] = load(path, cfg).params
+    return _PARAMS[key], int(path.name) if path.name.isdigit() else None
 
 
 # ------------------------------------------------------------------ data
 def load_split(dataroot, version, split, cfg, progress=True):
     """Scenes of a split at the model's image size, loaded once per process."""
-    from pfjax.classes import CAMERAS
-    from pfjax.data import LoaderConfig, load_scenes
+    from pfjax.data import load_scenes, loader_config
 
     m = cfg.model
     key = (str(Path(dataroot).resolve()), version, split, tuple(m.image_size), m.num_cameras)
     if key not in _SCENES:
-        lc = LoaderConfig(final_size=tuple(m.image_size), cameras=tuple(CAMERAS[: m.num_cameras]))
-        _SCENES[key] = load_scenes(dataroot, version, split, lc, progress=progress)
+        _SCENES[key] = load_scenes(dataroot, version, split, loader_config(cfg), progress=progress)
     return _SCENES[key]
 
 
@@ -150,6 +122,20 @@ def _run_scene(params, cfg, frames):
         from pfjax.tracker.cli import run_scene
     out = run_scene(params, cfg, frames)
     return out[0] if isinstance(out, tuple) else out
+
+def add_model_frame_args(p, *, frames: int):
+    """--checkpoint/--config (the model), --dataroot/--version/--split/--frames (the frames)."""
+    p.add_argument("--checkpoint", required=True, help="training workdir, checkpoint or shipped-model folder")
+    p.add_argument("--config", default=None, help="config (default: the one the checkpoint records)")
+    p.add_argument("--dataroot", default="worlds/val_s2")
+    p.add_argument("--version", default="v1.0-trainval")
+    p.add_argument("--split", default="val")
+    p.add_argument("--frames", type=int, default=frames, help=f"frames used, spread over the split's scenes (default {frames})")
+
+
+def frame_positions(scenes, n: int):
+    """n (scene, keyframe index) pairs spread over the scenes: [(SceneData, t), ...]."""
+    return [(scenes[i % len(scenes)], (i // len(scenes) * 7 + 5) % scenes[i % len(scenes)].num_frames) for i in range(n)]
 
 
 # ------------------------------------------------------------------ evaluation
@@ -192,20 +178,6 @@ def evaluate_model(checkpoint, config=None, dataroot=None, version="v1.0-trainva
     if return_outputs:
         summary.update(_scenes=scenes, _outputs=outputs)
     return summary
-
-
-def parse_overrides(text) -> dict:
-    """"k=v,k=v" (values as Python literals, like ``get_config``) -> dict."""
-    import ast
-
-    out = {}
-    for item in filter(None, (text or "").split(",")):
-        k, _, v = item.partition("=")
-        try:
-            out[k.strip()] = ast.literal_eval(v.strip())
-        except (ValueError, SyntaxError):
-            out[k.strip()] = v.strip()
-    return out
 
 
 def settings_text(overrides: dict) -> str:
@@ -259,19 +231,20 @@ def save_results(name, rows, md, meta=None, out_dir=None) -> Path:
 
 # ------------------------------------------------------------------ inference-time sweeps
 def default_checkpoint():
-    """/work/runs/f3_q500 once it has a checkpoint, else /work/runs/f1_q500 (the cpu_default runs)."""
-    return next((c for c in ("/work/runs/f3_q500", "/work/runs/f1_q500") if checkpoint_steps(c)), "/work/runs/f3_q500")
+    """runs/f3_q500 once it has a checkpoint, else runs/f1_q500 (the cpu_default runs; relative to the
+    working directory)."""
+    return next((c for c in ("runs/f3_q500", "runs/f1_q500") if checkpoint_steps(c)), "runs/f3_q500")
 
 
 def inference_parser(doc) -> argparse.ArgumentParser:
     """Arguments shared by the inference-time scripts (one trained model, many tracker settings)."""
     p = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--checkpoint", default=None, help="training workdir / step dir (default: /work/runs/f3_q500 "
-                   "when it has a checkpoint, else /work/runs/f1_q500)")
+    p.add_argument("--checkpoint", default=None, help="training workdir / step dir (default: runs/f3_q500 "
+                   "when it has a checkpoint, else runs/f1_q500)")
     p.add_argument("--config", default=None,
                    help="config name + overrides, or \":field=value,...\" on the run's recorded config "
                    "(default: the recorded config)")
-    p.add_argument("--dataroot", default="/work/worlds/val_s2")
+    p.add_argument("--dataroot", default="worlds/val_s2")
     p.add_argument("--version", default="v1.0-trainval")
     p.add_argument("--split", default="val")
     p.add_argument("--out-name", default=None, help="results/OUT_NAME.{json,md} (default: the script's name)")
@@ -339,11 +312,11 @@ def variant_main(name, doc, variants, paper=None):
     """CLI of a trained-variant script. ``variants``: {run name: (train overrides, {row label:
     eval overrides})}; ``paper``: {row label: {column key: paper value}}. Trains the selected
     variants (see ``train_variant``), evaluates every row, writes results/NAME.{json,md}."""
-    from pfjax.configs import get_config
+    from pfjax.configs import get_config, parse_overrides
 
     p = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--f1", default="/work/runs/f1_q500", help="stage-f1 checkpoint every variant starts from")
-    p.add_argument("--runs-dir", default="/work/runs/variants")
+    p.add_argument("--f1", default="runs/f1_q500", help="stage-f1 checkpoint every variant starts from")
+    p.add_argument("--runs-dir", default="runs/variants")
     p.add_argument("--base", default="f3", help="stage config the variants override (tiny_f3 for smoke tests)")
     p.add_argument("--steps", type=int, default=None,
                    help="training steps per variant (default: the base's total_steps)")
@@ -351,8 +324,8 @@ def variant_main(name, doc, variants, paper=None):
     p.add_argument("--eval-only", action="store_true", help="evaluate existing runs, train nothing")
     p.add_argument("--eval-overrides", default="", help="tracker overrides added to every row's evaluation "
                    "(diagnostics of weak models, e.g. record_threshold=0.3); named in the table's caption")
-    p.add_argument("--dataroot", default="/work/worlds/train_s1", help="training world")
-    p.add_argument("--eval-dataroot", default="/work/worlds/val_s2")
+    p.add_argument("--dataroot", default="worlds/train_s1", help="training world")
+    p.add_argument("--eval-dataroot", default="worlds/val_s2")
     p.add_argument("--version", default="v1.0-trainval")
     p.add_argument("--split", default="val")
     p.add_argument("--out-name", default=name, help="results/OUT_NAME.{json,md}")
@@ -377,7 +350,7 @@ def variant_main(name, doc, variants, paper=None):
         for label, ev in variants[v][1].items():
             print(f"[{v}] evaluating {label!r} {ev or ''}", file=sys.stderr)
             s = evaluate_model(workdir, None, a.eval_dataroot, a.version, a.split, progress=False,
-                               overrides={**parse_overrides(a.eval_overrides), **ev})
+                               overrides={**parse_overrides(a.eval_overrides or ""), **ev})
             rows.append(dict(row=label, variant=v, step=s["step"], train=settings_text(variants[v][0]),
                              eval=settings_text(ev), **metric_values(s), num_boxes=s["num_boxes"],
                              **{f"paper_{k}": x for k, x in (paper or {}).get(label, {}).items()}))

@@ -1,6 +1,6 @@
 """Training curves of several runs side by side, at matched steps (from each WORKDIR/metrics.jsonl).
 
-    python experiments/compare_runs.py /work/runs/f1_q150 /work/runs/f1_aux /work/runs/f1_q500 --every 100
+    python experiments/compare_runs.py runs/f1_q150 runs/f1_aux runs/f1_q500 --every 100
 
 For each run and step range [k*every, (k+1)*every): the mean of each term (default: loss,
 refined_cls = refined focal, centre_err = mean centre error of matched queries in metres, aux_2d)

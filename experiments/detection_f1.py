@@ -1,7 +1,7 @@
 """Detection quality of the stage-f1 detector alone (mAP, NDS, per-class AP, TP errors) and its
 score distribution, on a split of a nuScenes-format world.
 
-    python experiments/detection_f1.py --checkpoint CKPT [--config C] --dataroot /work/worlds/val_s2 --split val [--candidates-vs-all-gt]
+    python experiments/detection_f1.py --checkpoint CKPT [--config C] --dataroot worlds/val_s2 --split val [--candidates-vs-all-gt]
 
 Every frame is decoded from an empty tracker state (``pfjax.tracker.detect_sequence``), exported
 with ``pfjax.eval.export.detection_submission`` and scored by ``pfjax.eval.detection``.
@@ -9,7 +9,7 @@ with ``pfjax.eval.export.detection_submission`` and scored by ``pfjax.eval.detec
 Result (2026-12-14, 2-vCPU Xeon CPU box, alone, 1.5 min wall), the f1 detector as trained in
 experiments/first_results.sh (leg 6, f1_ps3 step 3000):
 
-    python experiments/detection_f1.py --checkpoint /work/runs/f1_ps3/checkpoints/3000 --dataroot /work/worlds/val_s2 --split val
+    python experiments/detection_f1.py --checkpoint runs/f1_ps3/checkpoints/3000 --dataroot worlds/val_s2 --split val
 
 mAP 0.0941, NDS 0.1333 (AP car 0.095, pedestrian 0.102, traffic cone 0.436, barrier 0.281,
 construction vehicle 0.028, others 0.000; mATE 1.00 m, mASE 0.62, mAOE 0.77 rad); max score 0.738,
@@ -106,7 +106,8 @@ def main(argv=None):
     from pfjax.data import load_scenes
     from pfjax.eval.detection import evaluate_detection
     from pfjax.eval.export import detection_submission
-    from pfjax.tracker.run import load_model, loader_config
+    from pfjax.data import loader_config
+    from pfjax.models.load import load_model
 
     model = load_model(args.checkpoint, args.config)
     with warnings.catch_warnings():

@@ -9,18 +9,18 @@ low-score live track dies at once). ``extension=False`` is not the same as no ex
 length: the low-score track then stays live on its own noisy outputs (committed, counted as
 misses) until ``max_age`` (7) misses. The paper gives the curve only as a figure (no numbers):
 AMOTA rises with the extension length up to ~2 s and then saturates, IDS falls; the paper's
-appendix picks 4 frames (2.0 s) for the small-res model, the released code 7 (PFTRACK.md §4).
+appendix picks 4 frames (2.0 s) for the small-res model, the released code 7 (docs/METHOD.md §4.3).
 
-    nice -n 19 python experiments/extension_sweep.py                       # /work/runs/f3_q500, else f1_q500
-    nice -n 19 python experiments/extension_sweep.py --checkpoint /work/runs/f3_q500 --dataroot /work/worlds/val_s2
+    nice -n 19 python experiments/extension_sweep.py                       # runs/f3_q500, else runs/f1_q500
+    nice -n 19 python experiments/extension_sweep.py --checkpoint runs/f3_q500 --dataroot worlds/val_s2
 
 Writes experiments/results/extension_sweep.{json,md}.
 
 Result, 2026-12-17, 2-vCPU AMD EPYC CPU box, 11 min wall: the paper tables' full model (100 f3
-steps from the session-10 f1 detector, experiments/ablation.py), record_threshold 0.3:
+steps from the f1 detector f1_sh step 1200, experiments/ablation.py), record_threshold 0.3:
 
-    python experiments/extension_sweep.py --checkpoint /work/runs/abl100/full/checkpoints/100 \
-        --config ":record_threshold=0.3" --dataroot /work/worlds/val_s2
+    python experiments/extension_sweep.py --checkpoint runs/abl100/full/checkpoints/100 \
+        --config ":record_threshold=0.3" --dataroot worlds/val_s2
 
 | setting | max extended frames | AMOTA | AMOTP | RECALL | MOTA | IDS | boxes |
 |---|---|---|---|---|---|---|---|

@@ -13,16 +13,16 @@
    192 with; PF-Track 0.391 / 471 and 0.408 / 166) are a model trained that way
    (experiments/ablation.py trains pfjax's equivalent).
 
-    nice -n 19 python experiments/forecasting.py                           # /work/runs/f3_q500, else f1_q500
-    nice -n 19 python experiments/forecasting.py --checkpoint /work/runs/f3_q500
+    nice -n 19 python experiments/forecasting.py                           # runs/f3_q500, else runs/f1_q500
+    nice -n 19 python experiments/forecasting.py --checkpoint runs/f3_q500
 
 Writes experiments/results/forecasting.{json,md}.
 
 Result, 2026-12-17, 2-vCPU AMD EPYC CPU box, 9 min wall: the paper tables' full model (100 f3
-steps from the session-10 f1 detector, experiments/ablation.py), record_threshold 0.3:
+steps from the f1 detector f1_sh step 1200, experiments/ablation.py), record_threshold 0.3:
 
-    python experiments/forecasting.py --checkpoint /work/runs/abl100/full/checkpoints/100 \
-        --config ":record_threshold=0.3" --dataroot /work/worlds/val_s2
+    python experiments/forecasting.py --checkpoint runs/abl100/full/checkpoints/100 \
+        --config ":record_threshold=0.3" --dataroot worlds/val_s2
 
 | method | ADE | FDE | miss rate (FDE > 2 m) | pairs | paper ADE | paper FDE |
 |---|---|---|---|---|---|---|
@@ -40,7 +40,7 @@ steps from the session-10 f1 detector, experiments/ablation.py), record_threshol
 The learned forecasts equal constant velocity (ADE 2.816 against 2.823; the paper: 1.88 against
 2.10). On f3_sh step 450, the shipped model, experiments/track_drift.py measured why: the tracks'
 decoded speed is 0.01 m/s against their pedestrians' 0.98 m/s, and the learned forecasts do no
-better than that velocity (BENCHMARKS.md "Session 11"). (2026-12-14, the shipped f3_ps3 at record_threshold 0.4: ADE 2.479
+better than that velocity (BENCHMARKS.md "Do the tracks follow their objects?"). (2026-12-14, the shipped f3_ps3 at record_threshold 0.4: ADE 2.479
 against 2.476 on 192 pairs.)
 """
 import sys

@@ -1,16 +1,16 @@
 """Record (birth / confident-frame) threshold, tuned on a separate split, inference only.
 
-PFTRACK.md §4-5: a fresh query is born as a track when its score is > 0.4 and a live track
+docs/METHOD.md §4.3, §5.1: a fresh query is born as a track when its score is > 0.4 and a live track
 is confident (committed, not extended) when its score is >= 0.4; the released code fixes 0.4.
 A detector trained on this CPU box for a few thousand steps scores its cars and pedestrians
 below 0.4 (experiments/detection_f1.py), so nothing of the seven tracking classes is ever born.
 ``tracker.record_threshold`` is a config option; this script sweeps it on the tuning split
-(default: /work/worlds/train_s1 split val, 4 scenes training never saw), picks the best AMOTA
+(default: worlds/train_s1 split val, 4 scenes training never saw), picks the best AMOTA
 there (ties: the value closest to the released 0.4), and reports that value and the released
-0.4 on the eval split (default: /work/worlds/val_s2 val), the way tbd_baselines.py tunes the
+0.4 on the eval split (default: worlds/val_s2 val), the way tbd_baselines.py tunes the
 baselines' score thresholds.
 
-    nice -n 19 python experiments/record_threshold.py --checkpoint /work/runs/f3_ps
+    nice -n 19 python experiments/record_threshold.py --checkpoint runs/f3_ps
 
 Writes experiments/results/record_threshold.{json,md}.
 """
@@ -49,7 +49,7 @@ def tuned_sweep(args, field: str, grid, released, title: str, out_name: str):
 
 def tuning_parser(doc):
     p = common.inference_parser(doc)
-    p.add_argument("--tune-dataroot", default="/work/worlds/train_s1")
+    p.add_argument("--tune-dataroot", default="worlds/train_s1")
     p.add_argument("--tune-split", default="val")
     return p
 

@@ -215,7 +215,8 @@ def main():
     import jax.numpy as jnp
 
     from pfjax.configs import get_config
-    from pfjax.convert import abstract_params, convert
+    from pfjax.convert import convert
+    from pfjax.models.load import abstract_params
     from pfjax.models.backbone import make_backbone, normalize_images
     from pfjax.models.decoder import DecoderLayer
     from pfjax.models.future_reasoning import MotionHead

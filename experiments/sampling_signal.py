@@ -11,9 +11,10 @@ point_sampling_layers (also at every layer's boxes) give the classifier to work 
 head's depth error at the token under each visible GT centre, by true depth (it places image
 queries and makes the depth gap).
 
-    python experiments/sampling_signal.py --checkpoint /work/runs/f1_ps/checkpoints/200
+    python experiments/sampling_signal.py --checkpoint runs/f1_ps/checkpoints/200
 
-Result: BENCHMARKS.md "Session 6".
+Results: docs/RESEARCH_LOG.md "2026-12-13: point sampling" and, before and after stage f0 (the aux 2-D
+head's depth and read-out AUC), "2026-12-13 to 12-14: f1 to 2500 steps past f1_q500 ..., stage f0".
 """
 from __future__ import annotations
 
@@ -22,7 +23,7 @@ import warnings
 
 import numpy as np
 
-from image_dependence import add_model_frame_args, frame_positions
+from common import add_model_frame_args, frame_positions
 
 
 def tokens_under(lidar2img, points, h: int, w: int, stride: int):
@@ -76,11 +77,12 @@ def main(argv=None):
     from pfjax.data import load_scenes
     from pfjax.models.heads import CENTRE, denormalize_centre
     from pfjax.models.pftrack import frame_forward
-    from pfjax.tracker.run import load_model, loader_config
+    from pfjax.data import loader_config
+    from pfjax.models.load import load_model
     from pfjax.tracker.state import init_state
 
     model = load_model(args.checkpoint, args.config)
-    cfg, M = model.cfg, model.cfg.model.num_fresh
+    cfg, M = model.cfg, model.cfg.model.num_queries
     if not cfg.model.aux_2d:
         p.error(f"{model.source}: needs a model with the auxiliary 2-D head (model.aux_2d)")
     with warnings.catch_warnings():

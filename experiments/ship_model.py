@@ -1,10 +1,10 @@
 """Ship a trained model: the latest orbax checkpoint's params -> the shipped format.
 
-    python experiments/ship_model.py --checkpoint /work/runs/f3_q500 --config f3 --out pfjax/assets/model \\
+    python experiments/ship_model.py --checkpoint runs/f3_q500 --config f3 --out pfjax/assets/model \\
         --note "f3 500 steps on train_s1, init f1 1800 steps"
 
 Reads the params of the newest step under WORKDIR/checkpoints (or of the step directory given)
-with ``pfjax.train.checkpoint.load_params`` (shapes checked against --config's model), and
+with ``pfjax.models.load.load_params`` (shapes checked against --config's model), and
 writes ``OUT/params.msgpack`` (flax msgpack, float32) and ``OUT/config.json`` (the config name
 plus provenance: the training command of this run and of its --init run, steps, world, final
 training metrics, param count, file size, date, note). Prints the size in MB. Afterwards
@@ -24,6 +24,16 @@ def _read_json(path: Path):
         return json.loads(path.read_text())
     except (OSError, json.JSONDecodeError):
         return None
+
+
+def _shown(path: Path) -> str:
+    """``path`` as the model records it: relative to the current folder when inside it (no machine's
+    absolute path goes into a shipped model), else as given."""
+    path = Path(path)
+    try:
+        return str(path.resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(path)
 
 
 def _metrics_at(workdir: Path, step):
@@ -47,21 +57,21 @@ def provenance(path: Path, depth: int = 0) -> dict:
     """What is known about the training run behind ``path`` (a workdir / checkpoint, or a shipped-model
     folder: then the training it recorded, with its checksum to tell which model it was)."""
     from pfjax.models.export import is_model_dir, read_model_info
-    from pfjax.train.checkpoint import _params_dir
+    from pfjax.models.load import params_dir
 
     if is_model_dir(path):
         info = read_model_info(path)
         return dict(info.get("training") or {}, shipped_as=str(path), params_sha256=info.get("params_sha256"))
     out = {}
     try:
-        out["step"] = int(_params_dir(path).parent.name)
+        out["step"] = int(params_dir(path).parent.name)
     except Exception:  # noqa: BLE001 - not an orbax run (then only what follows)
         pass
     wd = _workdir_of(path)
     rec = _read_json(wd / "config.json") if wd else None
     if not isinstance(rec, dict):
         return out
-    out["workdir"] = str(wd.resolve())
+    out["workdir"] = _shown(wd)
     cmd = ["pfjax", "train", "--config", str(rec.get("config_name")), "--dataroot", str(rec.get("dataroot")),
            "--version", str(rec.get("version")), "--workdir", str(wd), "--steps", str(rec.get("steps"))]
     if rec.get("init"):
@@ -98,13 +108,13 @@ def main(argv=None) -> int:
     from pfjax.configs import get_config
     from pfjax.errors import DatasetError
     from pfjax.models.export import PARAMS_FILE, load_model_dir, save_model
-    from pfjax.train.checkpoint import load_params
+    from pfjax.models.load import load_params
 
     try:
         cfg = get_config(args.config)
         abstract = jax.eval_shape(lambda r: models.init(r, cfg), jax.random.PRNGKey(0))
         params = load_params(args.checkpoint, abstract)
-        info = dict(source_checkpoint=str(args.checkpoint.resolve()), training=provenance(args.checkpoint),
+        info = dict(source_checkpoint=_shown(args.checkpoint), training=provenance(args.checkpoint),
                     note=args.note, shipped_with=shlex.join(["python", "experiments/ship_model.py"] + list(
                         sys.argv[1:] if argv is None else argv)))
         meta = save_model(params, args.config, args.out, info)

@@ -2,8 +2,8 @@
 2677 IDS, CenterPoint 0.383 / 3082, SimpleTrack 0.402 / 2053 on PETR detections, PF-Track-S 0.408 / 166).
 
 1. ``pfjax.tracker.detect_sequence`` (the stage-f1 detector alone: empty tracker state, top 300
-   fresh queries, all 10 classes) over the tuning split (default: /work/worlds/train_s1 split val,
-   4 scenes of the training world training never saw) and the eval split (/work/worlds/val_s2 val,
+   fresh queries, all 10 classes) over the tuning split (default: worlds/train_s1 split val,
+   4 scenes of the training world training never saw) and the eval split (worlds/val_s2 val,
    10 scenes of another world seed) -> detection results JSONs in --workdir;
 2. detection metrics (mAP, NDS, per-class AP) of the eval-split detections;
 3. for each baseline of ``pfjax.baselines`` (kalman = AB3DMOT-style, greedy = CenterPoint-style,
@@ -13,13 +13,13 @@
 Writes experiments/results/tbd_baselines.{json,md}. IDS counts are over 10 short scenes here, not
 nuScenes val's 150: compare them between rows, not with the paper's column.
 
-    nice -n 19 python experiments/tbd_baselines.py --checkpoint /work/runs/f1_q500 [--pftrack pftrack_val_s2.json]
+    nice -n 19 python experiments/tbd_baselines.py --checkpoint runs/f1_q500 [--pftrack pftrack_val_s2.json]
 
 Result (2026-12-17, 2-vCPU AMD EPYC box beside training runs, wall 2889 s: detection 669 s for 560
 frames, baselines 2171 s of which SimpleTrack's GIoU association ~1800 s), f1_sh step 1200 (BENCHMARKS.md
-"Session 11"):
+"Tracking by detection"):
 
-    nice -n 15 python experiments/tbd_baselines.py --checkpoint /work/runs/f1_sh/checkpoints/1200 --config "f1:multiview_pe=False,point_sampling=True,point_sampling_layers=True" --workdir /work/runs/tbd_sh --pftrack R.json
+    nice -n 15 python experiments/tbd_baselines.py --checkpoint runs/f1_sh/checkpoints/1200 --config "f1:multiview_pe=False,point_sampling=True,point_sampling_layers=True" --workdir runs/tbd_sh --pftrack R.json
 
 detections mAP 0.1018, NDS 0.1410; R.json = f3_sh step 450 tracked with record_threshold 0.3.
 
@@ -36,7 +36,7 @@ the paper because the detector is (mAP 0.10).
 Earlier result (2026-12-13, 2-vCPU x86_64 CPU box shared with other jobs, wall 632 s: detection 156 s for
 560 frames, baselines 403 s; the first f1 recipe, step 1389 of 1800, training interrupted there):
 
-    nice -n 19 python experiments/tbd_baselines.py --checkpoint /work/runs/f1_q150 --config "f1:aux_2d=False,num_queries=150,multiview_pe=False"
+    nice -n 19 python experiments/tbd_baselines.py --checkpoint runs/f1_q150 --config "f1:aux_2d=False,num_queries=150,multiview_pe=False"
 
 detections mAP 0.0047, NDS 0.032 (AP car 0.025, pedestrian 0.022, others 0); max score ~0.36, so
 every threshold >= 0.4 keeps nothing, and AMOTA is 0 at every threshold (MOTAR < 0: FP >> TP), so
@@ -66,7 +66,7 @@ from pathlib import Path
 
 RESULTS = Path(__file__).resolve().parent / "results"
 TRACKERS = ("kalman", "greedy", "simpletrack")
-# PFTRACK.md §8: tracking-by-detection on the same PETR detections (AMOTA, IDS); PF-Track-S row.
+# docs/METHOD.md §8: tracking-by-detection on the same PETR detections (AMOTA, IDS); PF-Track-S row.
 PAPER = {"kalman": ("AB3DMOT", 0.329, 2677), "greedy": ("CenterPoint", 0.383, 3082),
          "simpletrack": ("SimpleTrack", 0.402, 2053), "pftrack": ("PF-Track-S", 0.408, 166)}
 METRICS = ("amota", "amotp", "recall", "mota", "ids")
@@ -75,18 +75,18 @@ METRICS = ("amota", "amotp", "recall", "mota", "ids")
 def parse_args(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter,
                                 epilog=__doc__.split("\n\n", 1)[1])
-    p.add_argument("--checkpoint", default="/work/runs/f1_q500", help="f1 training workdir, its checkpoints/ or a step dir")
+    p.add_argument("--checkpoint", default="runs/f1_q500", help="f1 training workdir, its checkpoints/ or a step dir")
     p.add_argument("--config", default=None, help="model config (default: the workdir's config.json, else f1)")
     p.add_argument("--version", default="v1.0-trainval")
-    p.add_argument("--tune-dataroot", default="/work/worlds/train_s1")
+    p.add_argument("--tune-dataroot", default="worlds/train_s1")
     p.add_argument("--tune-split", default="val")
-    p.add_argument("--eval-dataroot", default="/work/worlds/val_s2")
+    p.add_argument("--eval-dataroot", default="worlds/val_s2")
     p.add_argument("--eval-split", default="val")
     p.add_argument("--trackers", default=",".join(TRACKERS), help="comma-separated subset of " + ",".join(TRACKERS))
     p.add_argument("--thresholds", default="0.0,0.1,0.2,0.3,0.4,0.5,0.6", help="score-threshold grid to tune")
     p.add_argument("--k-det", type=int, default=300, help="detections per frame (top by score)")
     p.add_argument("--pftrack", default=None, help="PF-Track tracking results JSON on the eval split (extra row)")
-    p.add_argument("--workdir", default="/work/runs/tbd_baselines", help="detection / tracking results JSONs go here")
+    p.add_argument("--workdir", default="runs/tbd_baselines", help="detection / tracking results JSONs go here")
     p.add_argument("--out-dir", default=str(RESULTS), help="tbd_baselines.{json,md} go here")
     p.add_argument("--no-progress", action="store_true")
     return p.parse_args(argv)
@@ -184,7 +184,7 @@ def main(argv=None) -> int:
     from pfjax.eval.detection import evaluate_detection
     from pfjax.eval.gt import Tables
     from pfjax.eval.tracking import evaluate_tracking
-    from pfjax.train.checkpoint import load_params
+    from pfjax.models.load import load_params
 
     trackers = [t for t in args.trackers.split(",") if t]
     grid = [float(x) for x in args.thresholds.split(",")]

@@ -9,11 +9,11 @@ For every track whose first box (score >= ``--min-score``) lies within 2 m of a 
   boxes of a track, global frame (1: the track moves with its object; 0: it stays where it was);
 * the object's median speed and the track boxes' median decoded speed on the same steps.
 
-    python experiments/track_drift.py --results R.json --dataroot /work/worlds/val_s2 [--split val]
+    python experiments/track_drift.py --results R.json --dataroot worlds/val_s2 [--split val]
 
-Result (2026-12-17, 2-vCPU AMD EPYC box), f3_sh step 450 (BENCHMARKS.md "Session 11") tracked on
-val_s2 with record_threshold 0.3 (``pfjax track --checkpoint /work/runs/f3_sh/checkpoints/450 --config
-":record_threshold=0.3" --dataroot /work/worlds/val_s2 --split val --out R.json``): pedestrians
+Result (2026-12-17, 2-vCPU AMD EPYC box), f3_sh step 450 (BENCHMARKS.md "Do the tracks follow their objects?") tracked on
+val_s2 with record_threshold 0.3 (``pfjax track --checkpoint runs/f3_sh/checkpoints/450 --config
+":record_threshold=0.3" --dataroot worlds/val_s2 --split val --out R.json``): pedestrians
 (567 tracks born on one) are within 2 m of their object in 89% / 61% / 25% of the frames at age
 1 / 3 / 7, follow ratio -0.02 over 5519 steps, object speed 0.98 m/s, decoded speed 0.01 m/s; cars
 (82 tracks, most of them parked: median object speed 0.00 m/s) 56% / 23% / 2%, follow ratio 0.18.

@@ -2,7 +2,7 @@
 the 2 m curve (tracking's MOTAR at recall r is 1 - (FP + IDS) / TP, so AMOTA needs precision > 1/2
 there) and the share of duplicate boxes, inference-free (reads the JSON only).
 
-    python experiments/track_precision.py --results R.json --dataroot /work/worlds/val_s2 [--split val]
+    python experiments/track_precision.py --results R.json --dataroot worlds/val_s2 [--split val]
 
 Each box is scored with its ``tracking_score`` (``--score mean``: its track's mean score, the
 ranking the tracking protocol uses) by ``pfjax.eval.detection`` (the devkit's detection protocol); a box is a duplicate when a higher-scoring box of its class lies within ``--radius`` m
@@ -11,13 +11,13 @@ within 2 m of a same-class GT (the tracking protocol's class ranges, GT with poi
 of its boxes are. Compare with ``detection_f1.py`` on the model's own single-frame detections.
 
 Result (2026-12-14, 2-vCPU Xeon box), f3_ps4 (f3 150 steps from f1_ps4 step 2348) tracked with
-record_threshold 0.3 (``pfjax track --checkpoint /work/runs/f3_ps4 --config ":record_threshold=0.3"
---dataroot /work/worlds/val_s2 --split val --out R.json``): car precision at recall 0.1 / 0.2 0.138 /
+record_threshold 0.3 (``pfjax track --checkpoint runs/f3_ps4 --config ":record_threshold=0.3"
+--dataroot worlds/val_s2 --split val --out R.json``): car precision at recall 0.1 / 0.2 0.138 /
 0.073, pedestrian 0.233 / 0.116 (its f1 detector: car 0.501 / 0.315, pedestrian 0.731 / 0.587);
 39.0% of the boxes are duplicates; with ``birth_suppression=2.0``: 17.6%, car 0.190 / 0.104,
 pedestrian 0.235 / 0.150; tracks: 2232, 575 born within 2 m of an object, their boxes true / false
 2316 / 4921, the false-born tracks' 1559 / 18347. f3_fp (the same f3 with ``fp_tracks=8``): 1922
-tracks, 597 / 2761 / 4483 / 1484 / 15003, pedestrian precision 0.321 / 0.183 (BENCHMARKS.md "Session 9").
+tracks, 597 / 2761 / 4483 / 1484 / 15003, pedestrian precision 0.321 / 0.183 (docs/RESEARCH_LOG.md "2026-12-14: f1_ps4 and false-positive tracks").
 """
 from __future__ import annotations
 

@@ -14,7 +14,8 @@ time sets the f1 schedule's length (total_steps) so that f1 ends at its share of
 step and compile time estimated from f1's (``f3_over_f1``: B=8 x 3 frames against 16 x 1, plus the
 tracker's own work), which saves a compile. A stage that overruns its deadline gets SIGINT, which
 makes ``pfjax train`` finish the step, save and exit 0, so the next stage always starts. ``cpu``
-(configs cpu_f1 / cpu_f3, B=2) trains the configs' step counts with no deadline. ``tiny`` runs
+(the shipped model's recipe, configs shipped_f1 / shipped_f3, B=2) trains the configs' step counts
+with no deadline. ``tiny`` runs
 every stage of the path in a few steps. ``--f1-steps`` / ``--f3-steps`` fix a stage's length.
 Rerunning the same command resumes: finished worlds and stages are skipped, an interrupted
 training continues from its last checkpoint.
@@ -43,7 +44,7 @@ V = "v1.0-trainval"
 PROFILES = {
     "gpu": dict(configs=("gpu_f1", "gpu_f3"), train_scenes=48, samples="40", resolution="640x360", calibrate=20,
                 min_steps=100, max_steps=20000, budget_s=540.0, f3_over_f1=2.5),
-    "cpu": dict(configs=("cpu_f1", "cpu_f3"), train_scenes=48, samples="40", resolution="640x360", calibrate=0,
+    "cpu": dict(configs=("shipped_f1", "shipped_f3"), train_scenes=48, samples="40", resolution="640x360", calibrate=0,
                 min_steps=0, max_steps=None, budget_s=float("inf")),
     "tiny": dict(configs=("tiny_f1", "tiny_f3"), train_scenes=2, samples="6", resolution="160x90", calibrate=0,
                  min_steps=3, max_steps=3, budget_s=float("inf")),

@@ -1,7 +1,7 @@
 """Where a training step's time goes: the jitted step of one config under alternative settings,
 timed in one process on the same batch (compile separately, then the median of --reps steps).
 
-    python experiments/train_step_time.py --dataroot /work/worlds/train_s1 \\
+    python experiments/train_step_time.py --dataroot worlds/train_s1 \\
         --config "f1:multiview_pe=False,point_sampling=True,point_sampling_layers=True" \\
         --variants "matcher='hungarian',conv3x3='xla'" "matcher='hungarian'" "" [--profile]
 
@@ -12,7 +12,7 @@ world is generated in a temporary directory. ``--profile`` also prints, per vari
 taking the most time over 2 steps (``jax.profiler.trace``, per step). Result (2026-12-14, this
 project's 2-vCPU box alone, fresh weights): 4.01 s/step (optax Hungarian + nn.Conv) -> 1.59
 (Conv3x3) -> 1.64 (Conv3x3 + scipy matcher, the default; within noise of 1.59); BENCHMARKS.md
-"Session 8".
+"Training step time".
 """
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""nuScenes class lists, category mapping and ranges (PFTRACK.md §1, §7)."""
+"""nuScenes class lists, category mapping and ranges (docs/METHOD.md §1.4, §7)."""
 from __future__ import annotations
 
 # The 10 detection classes, nuScenes order; the label index the model predicts.

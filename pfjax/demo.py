@@ -122,7 +122,7 @@ def run(args) -> int:
 
     check_output_dir(args.out)  # before any work: a file, or a folder this user cannot write, stops here
     from pfjax.models.export import is_model_dir
-    from pfjax.tracker.run import ENV, model_dir
+    from pfjax.models.load import ENV, model_dir
 
     if args.scenes < 1 or args.samples < 2:
         from pfjax.errors import DatasetError
@@ -151,8 +151,9 @@ def run(args) -> int:
 
     # ---------------------------------------------------------------- load
     t0 = time.perf_counter()
-    from pfjax.data import load_scenes
-    from pfjax.tracker.run import load_model, loader_config, run_scene
+    from pfjax.data import load_scenes, loader_config
+    from pfjax.models.load import load_model
+    from pfjax.tracker.run import run_scene
     model = load_model(args.checkpoint, args.config)
     cfg, params = model.cfg, model.params
     scenes = load_scenes(world, VERSION, "val", loader_config(cfg, cache=False), progress=progress)

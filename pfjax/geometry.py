@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-# Box code of PFTRACK.md §1: (cx, cy, log w, log l, cz, log h, sin yaw, cos yaw, vx, vy).
+# Box code of docs/METHOD.md §1.3: (cx, cy, log w, log l, cz, log h, sin yaw, cos yaw, vx, vy).
 CODE_SIZE = 10
 
 
@@ -119,7 +119,7 @@ def box_corners(center, size_wlh, yaw, xp=np):
 
 
 def encode_boxes(center, size_wlh, yaw, velocity_xy, xp=np):
-    """Boxes -> (..., 10) box code of PFTRACK.md §1 (nuScenes yaw, no mmdet3d offset)."""
+    """Boxes -> (..., 10) box code of docs/METHOD.md §1.3 (nuScenes yaw, no mmdet3d offset)."""
     size = xp.log(xp.maximum(xp.asarray(size_wlh), 1e-3))
     return xp.concatenate(
         [

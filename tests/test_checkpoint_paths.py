@@ -6,7 +6,7 @@ import orbax.checkpoint as ocp
 
 
 def test_relative_checkpoint_path_reads_the_same_params(tmp_path, monkeypatch):
-    from pfjax.train.checkpoint import _stored_params
+    from pfjax.models.load import _stored_params
 
     params = {"head": {"kernel": np.arange(6, dtype=np.float32).reshape(2, 3), "bias": np.ones(3, np.float32)}}
     ckpt = ocp.StandardCheckpointer()

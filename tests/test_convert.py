@@ -17,7 +17,8 @@ import pytest
 from pfjax.classes import DETECTION_CLASSES
 from pfjax.cli import main
 from pfjax.configs import get_config
-from pfjax.convert import abstract_params, convert, counts, detect_stage, expected_keys, export
+from pfjax.convert import convert, counts, detect_stage, expected_keys, export
+from pfjax.models.load import abstract_params
 from pfjax.convert.mapping import CLASS_PERM, RELEASED_CLASSES
 from pfjax.errors import DatasetError
 
@@ -298,7 +299,7 @@ def test_convert_f1_checkpoint_writes_the_detector_config(tmp_path, capsys):
     assert info["stage"] == "f1" and info["config"].startswith("tiny_released:query_feat=zeros,query_refinement=False")
     assert "stage f1" in capsys.readouterr().out
     # pfjax train --init of the f1 folder into the f3 tracker: the detector is read, the tracker's modules are fresh
-    from pfjax.train.checkpoint import load_params
+    from pfjax.models.load import load_params
     ab = abstract("tiny_released")
     fresh = jax.tree.map(lambda x: np.full(x.shape, 7.0, x.dtype), dict(ab))
     params = load_params(tmp_path / "m", ab, fill=fresh)

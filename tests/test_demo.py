@@ -1,5 +1,5 @@
 """The shipped model format (pfjax.models.export, experiments/ship_model.py), model resolution
-(pfjax.tracker.run.load_model) and `pfjax demo` end to end with a tiny random shipped model."""
+(pfjax.models.load.load_model) and `pfjax demo` end to end with a tiny random shipped model."""
 import importlib.util
 import json
 import re
@@ -106,7 +106,7 @@ def test_load_model_resolution(tmp_path, shipped, monkeypatch):
     import orbax.checkpoint as ocp
 
     from pfjax.errors import DatasetError
-    from pfjax.tracker.run import NoModelError, load_model
+    from pfjax.models.load import NoModelError, load_model
 
     monkeypatch.setenv("PFJAX_MODEL_DIR", str(shipped))
     m = load_model()
@@ -156,10 +156,10 @@ def test_load_model_resolution(tmp_path, shipped, monkeypatch):
 
 
 def test_demo_without_model_exits_2(tmp_path, monkeypatch, capsys):
-    from pfjax.tracker import run as track_run
+    from pfjax.models import load as model_load
 
     monkeypatch.delenv("PFJAX_MODEL_DIR", raising=False)
-    monkeypatch.setattr(track_run, "SHIPPED", tmp_path / "no_model")
+    monkeypatch.setattr(model_load, "SHIPPED", tmp_path / "no_model")
     rc = cli.main(["demo", "--out", str(tmp_path / "demo")])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and "no trained model is shipped" in err[0]
@@ -267,7 +267,7 @@ def test_the_shipped_model_in_the_repository_loads_with_this_code(monkeypatch):
 
     import jax
 
-    from pfjax.tracker.run import load_model, model_dir
+    from pfjax.models.load import load_model, model_dir
 
     monkeypatch.delenv("PFJAX_MODEL_DIR", raising=False)
     m = load_model()

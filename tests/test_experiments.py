@@ -84,26 +84,6 @@ def test_load_model_prunes_inference_time_switches(run_dir):
     assert (cfg.tracker.max_age, cfg.tracker.record_threshold, cfg.tracker.output_threshold) == (3, 0.0, 0.0)
 
 
-def test_attention_locality_runs_and_uniform_attention_scores_one(tiny_world, run_dir, capsys):
-    """experiments/attention_locality.py on the tiny world; attention spread evenly over the tokens
-    has locality 1 by construction of the measure (the on-ray mask: tests/test_train_pe_align.py)."""
-    import attention_locality as al
-
-    on = np.array([[True, False], [False, False], [False, True]])     # query 1 near no ray: left out
-    uniform = np.full((2, 3, 2), 0.5)                       # [L, M, S]
-    mass, share = al.frame_locality(uniform, on)
-    assert mass.shape == (2, 2) and np.allclose(mass, share[None])     # locality 1
-    peaked = np.zeros((2, 3, 2))
-    peaked[:, :, 0] = 1.0                                   # every query looks at token 0 only
-    assert al.frame_locality(peaked, on)[0].tolist() == [[1.0, 0.0]] * 2
-    root, version = tiny_world
-    run, _ = run_dir
-    assert al.main(["--checkpoint", str(run), "--config", "tiny", "--dataroot", str(root), "--version", version,
-                    "--frames", "1", "--radius", "60"]) == 0
-    out = capsys.readouterr().out
-    assert "layer 0: on-ray attention mass" in out and "locality x" in out
-
-
 def random_model_args(workdir, config, tiny_world):
     """Saves one checkpoint of a randomly initialised ``config`` model as a training workdir ->
     the --checkpoint / --config / --dataroot / --version arguments of the model-reading scripts."""
@@ -119,16 +99,6 @@ def random_model_args(workdir, config, tiny_world):
     ckpt.wait_until_finished()
     root, version = tiny_world
     return ["--checkpoint", str(workdir), "--config", config, "--dataroot", str(root), "--version", version]
-
-
-def test_image_dependence_reports_the_image_queries(tiny_world, tmp_path, capsys):
-    """experiments/image_dependence.py on a random tiny model with image queries: the extra line."""
-    import image_dependence
-
-    args = random_model_args(tmp_path, "tiny:aux_2d=True,image_queries=4", tiny_world)
-    assert image_dependence.main(args + ["--frames", "1"]) == 0
-    out = capsys.readouterr().out
-    assert "recall@2m of the top-N boxes" in out and "image queries (4 of 20)" in out
 
 
 def test_sampling_signal_reads_out_the_2d_head(tiny_world, tmp_path, capsys):

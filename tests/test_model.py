@@ -23,7 +23,7 @@ def count(tree):
 
 def check_outputs(cfg, out):
     m, K = cfg.model, cfg.tracker.num_slots
-    Q, L, F, H, C = m.num_fresh + K, m.num_decoder_layers, m.fut_len, m.hist_len, m.embed_dim
+    Q, L, F, H, C = m.num_queries + K, m.num_decoder_layers, m.fut_len, m.hist_len, m.embed_dim
     assert out.cls_logits.shape == (L, Q, 10) and out.boxes.shape == (L, Q, 10)
     assert out.refined_logits.shape == (Q, 10) and out.refined_boxes.shape == (Q, 10)
     assert out.motion.shape == (Q, F, 2)

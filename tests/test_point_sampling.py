@@ -70,10 +70,10 @@ def test_point_sampling_is_permutation_equivariant_over_queries():
 def test_model_with_point_sampling_builds_and_steps():
     from pfjax import models, tracker
 
-    for extra in (dict(), dict(aux_2d=True, aux_2d_pe=True, image_queries=4, point_sampling_layers=True)):
+    for extra in (dict(), dict(aux_2d=True, point_sampling_layers=True)):
         cfg = override(get_config("tiny"), point_sampling=True, **extra)
         p = jax.eval_shape(lambda r: models.init(r, cfg), jax.random.PRNGKey(0))
         assert "point_sampling" in p
         out, _ = jax.eval_shape(lambda p: models.frame_forward(p, cfg, tracker.init_state(cfg),
                                                                 models.dummy_frame(cfg), train=False), p)
-        assert out.refined_logits.shape == (cfg.model.num_fresh + cfg.tracker.num_slots, 10)
+        assert out.refined_logits.shape == (cfg.model.num_queries + cfg.tracker.num_slots, 10)

@@ -1,15 +1,14 @@
 """`pfjax track` end to end on the tiny world (tiny config, random weights, per-frame loop)."""
 import json
 
-import pytest
 
 from pfjax import cli
-from pfjax.tracker import run as track_run
+from pfjax.models import load as model_load
 
 
 def test_track_without_checkpoint_or_shipped_model_exits_2(tiny_world, tmp_path, monkeypatch, capsys):
     monkeypatch.delenv("PFJAX_MODEL_DIR", raising=False)
-    monkeypatch.setattr(track_run, "SHIPPED", tmp_path / "no_model")
+    monkeypatch.setattr(model_load, "SHIPPED", tmp_path / "no_model")
     rc = cli.main(["track", "--dataroot", str(tiny_world[0]), "--split", "val", "--out", str(tmp_path / "r.json")])
     assert rc == 2 and "no shipped model" in capsys.readouterr().err
     assert not (tmp_path / "r.json").exists()
@@ -38,9 +37,8 @@ def test_track_task_detection_is_the_f1_detector_and_evaluates(tiny_world, tmp_p
     import jax
     from pfjax import tracker
     from pfjax.configs import get_config
-    from pfjax.data import load_scenes
+    from pfjax.data import load_scenes, loader_config
     from pfjax.eval.export import detection_submission
-    from pfjax.tracker.run import loader_config
 
     root, version = tiny_world
     out = tmp_path / "det.json"
@@ -48,7 +46,7 @@ def test_track_task_detection_is_the_f1_detector_and_evaluates(tiny_world, tmp_p
                      "--version", version, "--split", "val", "--out", str(out), "--no-progress"]) == 0
     sub = json.loads(out.read_text())
     cfg = get_config("tiny")
-    params = tracker.run.load_model(config="tiny", init="random").params
+    params = model_load.load_model(config="tiny", init="random").params
     scenes = load_scenes(root, version, "val", loader_config(cfg), progress=False)
     want = detection_submission(scenes, [jax.device_get(tracker.detect_sequence(params, cfg, s.frames())) for s in scenes])
     assert json.loads(json.dumps(want)) == sub

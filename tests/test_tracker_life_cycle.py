@@ -1,5 +1,5 @@
 """Life cycle, propagation and overflow, scripted through the life-cycle functions with
-controlled scores (no model compute): PFTRACK.md §4-5, paper Alg. B."""
+controlled scores (no model compute): docs/METHOD.md §4-5, paper Alg. B."""
 import functools
 
 import jax
@@ -40,7 +40,7 @@ def make_outputs(cfg=CFG, dets=(), tracks=(), base_p=0.05):
                        queue_mask=jnp.ones_like(out.queue_mask))
 
 
-from pfjax.models.pftrack import compiler_options  # noqa: E402
+from pfjax.jit import compiler_options  # noqa: E402
 
 FAST = compiler_options()
 
@@ -237,7 +237,7 @@ def test_track_propagated_out_of_range_dies():
 
 
 def test_birth_needs_score_strictly_above_record_threshold_but_exact_threshold_is_confident():
-    """PFTRACK.md §5: a detection query is born at refined score > 0.4; §4: a live track is
+    """docs/METHOD.md §5.1: a detection query is born at refined score > 0.4; §4.3: a live track is
     extended only when its score is *below* 0.4 (0.4 itself is a confident frame)."""
     thr = CFG.tracker.record_threshold
     out = make_outputs(dets=[(0, thr, (5.0, 0.0, 0.0), (0.0, 0.0)), (1, 0.9, (9.0, 0.0, 0.0), (0.0, 0.0))])
@@ -252,7 +252,7 @@ def test_birth_needs_score_strictly_above_record_threshold_but_exact_threshold_i
 
 
 def test_no_extension_low_score_non_tracking_class_is_removed():
-    """PFTRACK.md §5: a track whose argmax class leaves the 7 tracking classes is removed, also
+    """docs/METHOD.md §5.2: a track whose argmax class leaves the 7 tracking classes is removed, also
     when (extension off) a low-score frame's noisy outputs are taken."""
     cfg = tiny_cfg(extension=False)
     state, _, _ = run_frame(cfg, tracker.init_state(cfg), make_outputs(cfg, dets=[(0, 0.9, (5.0, 5.0, 0.0), (0.0, 0.0))]))
@@ -263,76 +263,3 @@ def test_no_extension_low_score_non_tracking_class_is_removed():
     # low score, argmax barrier (class 5): removed
     state, _, aux = run_frame(cfg, state, make_outputs(cfg, tracks=[(slot, 0.3, (6.0, 5.0, 0.0), (0.0, 0.0), 5)]))
     assert not bool(np.asarray(state.live).any()) and int(aux["deaths"]) == 1
-
-
-def test_birth_suppression_skips_fresh_queries_near_a_living_track_or_a_better_candidate():
-    """tracker.birth_suppression (pfjax option): no birth within r m of a same-class track that
-    lives on this frame (committed or extended) or of a higher-scoring same-class candidate;
-    another class or a farther query is born as without the option (0 = off)."""
-    on, off = tiny_cfg(birth_suppression=1.5), CFG
-    z = (0.0, 0.0)
-    frame0 = dict(dets=[(0, 0.9, (5.0, 0.0, 0.0), z), (1, 0.8, (5.5, 0.0, 0.0), z), (2, 0.8, (5.3, 0.0, 0.0), z, 1),
-                        (3, 0.7, (12.0, 0.0, 0.0), z)])
-    for cfg, births in ((off, 4), (on, 3)):
-        state, _, aux = run_frame(cfg, tracker.init_state(cfg), make_outputs(cfg, **frame0))
-        assert int(aux["births"]) == births
-    box = np.asarray(state.box)[np.asarray(state.live)]
-    assert sorted(np.round(box[:, 0], 3)) == [5.0, 5.3, 12.0]          # the 0.8 car at 5.5 m is the duplicate
-    slot = {round(float(x), 1): int(k) for k, x in zip(np.flatnonzero(np.asarray(state.live)), box[:, 0])}
-    # frame 1: the car at 5 m is confident (now at 5.2), the one at 12 m is low (extended in place)
-    frame1 = dict(tracks=[(slot[5.0], 0.9, (5.2, 0.0, 0.0), z), (slot[5.3], 0.9, (5.3, 0.0, 0.0), z, 1),
-                          (slot[12.0], 0.1, (12.0, 0.0, 0.0), z)],
-                  dets=[(0, 0.95, (6.5, 0.0, 0.0), z), (1, 0.9, (12.5, 0.0, 0.0), z), (2, 0.9, (20.0, 0.0, 0.0), z),
-                        (3, 0.9, (7.0, 0.0, 0.0), z)])
-    state1, _, aux = run_frame(on, state, make_outputs(on, **frame1))
-    assert int(aux["births"]) == 2 and int(aux["extended"]) == 1      # 20 m and 7 m (1.8 m from 5.2) are born
-    assert sorted(np.round(np.asarray(state1.box)[np.asarray(state1.live), 0], 3)) == [5.2, 5.3, 7.0, 12.0, 20.0]
-
-
-def test_extended_score_last_keeps_the_last_confident_score_until_the_next_commit():
-    cfg = tiny_cfg(extended_score="last")
-    state = tracker.init_state(cfg)
-    state, _, _ = run_frame(cfg, state, make_outputs(cfg, dets=[(1, 0.9, (5.0, 5.0, 0.0), (1.0, 0.0))]))
-    slot = int(np.flatnonzero(np.asarray(state.live))[0])
-    state, _, _ = run_frame(cfg, state, make_outputs(cfg, tracks=[(slot, 0.7, (6.0, 5.0, 0.0), (1.0, 0.0))]))
-    for p in (0.3, 0.1):   # extended twice: emitted with 0.7, not its own 0.3 / 0.1
-        state, outs, _ = run_frame(cfg, state, make_outputs(cfg, tracks=[(slot, p, (0.0, 0.0, 0.0), (0.0, 0.0))]))
-        rows = valid_rows(outs)
-        assert bool(state.extended[slot]) and rows["ids"].tolist() == [0]
-        assert rows["scores"][0] == pytest.approx(0.7)
-    state, outs, _ = run_frame(cfg, state, make_outputs(cfg, tracks=[(slot, 0.6, (8.0, 5.0, 0.0), (1.0, 0.0))]))
-    assert not bool(state.extended[slot]) and valid_rows(outs)["scores"][0] == pytest.approx(0.6)
-    with pytest.raises(ValueError, match="extended_score"):
-        tiny_cfg(extended_score="mean")
-
-
-def test_reanchor_moves_a_living_track_onto_its_mutually_nearest_candidate_keeping_its_id():
-    """tracker.reanchor (pfjax option): a track living on this frame (confident or extended) takes
-    the box and score of its mutually nearest same-class birth candidate within r m, keeps its id,
-    and that query is not born; another class, a farther query, or one nearer to another track
-    is handled as without the option (0 = off)."""
-    on, off = tiny_cfg(reanchor=2.0), CFG
-    z = (0.0, 0.0)
-    frame0 = dict(dets=[(0, 0.9, (5.0, 0.0, 0.0), z), (1, 0.9, (20.0, 0.0, 0.0), z), (2, 0.9, (30.0, 0.0, 0.0), z)])
-    state, _, _ = run_frame(on, tracker.init_state(on), make_outputs(on, **frame0))
-    slot = {round(float(x)): int(k) for k, x in zip(np.flatnonzero(np.asarray(state.live)),
-                                                    np.asarray(state.box)[np.asarray(state.live), 0])}
-    ids = {x: int(state.ids[k]) for x, k in slot.items()}
-    # frame 1: the track at 5 m stays (confident), its object re-detected at 6.5 m; the one at 20 m
-    # is low (extended) with a candidate at 21 m and another at 21.5 m; the one at 30 m has a
-    # pedestrian candidate beside it and a car candidate 3 m away; a car far from every track.
-    frame1 = dict(tracks=[(slot[5], 0.9, (5.0, 0.0, 0.0), z), (slot[20], 0.1, (20.0, 0.0, 0.0), z),
-                          (slot[30], 0.9, (30.0, 0.0, 0.0), z)],
-                  dets=[(0, 0.6, (6.5, 0.0, 0.0), z), (1, 0.7, (21.0, 0.0, 0.0), z), (2, 0.8, (21.5, 0.0, 0.0), z),
-                        (3, 0.9, (30.5, 0.0, 0.0), z, 1), (4, 0.9, (33.0, 0.0, 0.0), z), (5, 0.9, (50.0, 0.0, 0.0), z)])
-    for cfg, births in ((off, 6), (on, 4)):
-        s1, outs, aux = run_frame(cfg, state, make_outputs(cfg, **frame1))
-        assert int(aux["births"]) == births
-    live = np.asarray(s1.live)
-    box = {round(float(x), 1): (int(i), float(p)) for x, i, p in
-           zip(np.asarray(s1.box)[live, 0], np.asarray(s1.ids)[live], np.asarray(s1.score)[live])}
-    assert box[6.5] == (ids[5], pytest.approx(0.6)) and box[21.0][0] == ids[20] and box[30.0][0] == ids[30]
-    assert int(aux["extended"]) == 0 and not bool(s1.extended[slot[20]])
-    assert sorted(box) == [6.5, 21.0, 21.5, 30.0, 30.5, 33.0, 50.0]
-    new_ids = {i for i, _ in box.values()} - set(ids.values())
-    assert len(new_ids) == 4                                               # 21.5, 30.5 (pedestrian), 33, 50

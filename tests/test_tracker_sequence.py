@@ -2,12 +2,14 @@
 loop, one trace per sequence, soak (tiny config, synthetic frames)."""
 import resource
 
+import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from pfjax import tracker
+from pfjax.tracker import sequence
 from pftrack_helpers import jitted_forward, lively_params, random_frames, tiny_cfg
 
 CFG = tiny_cfg()
@@ -44,20 +46,26 @@ def frames():
     return random_frames(CFG, T, seed=1)
 
 
+def traced_at_most_once(run, jitted):
+    """``run()`` with ``sequence.step`` wrapped in ``chex.assert_max_traces(n=1)`` and the cache of ``jitted``
+    (the jit ``run`` goes through) emptied first, so ``run`` compiles afresh and a second trace of ``step`` raises."""
+    jitted.clear_cache()
+    chex.clear_trace_counter()
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(sequence, "step", chex.assert_max_traces(sequence.step, n=1))
+        return run()
+
+
 @pytest.fixture(scope="module")
 def scan_run(params, frames):
-    before = tracker.TRACE_COUNT["step"]
-    state, outputs = tracker.track_sequence(params, CFG, frames)
-    traces = tracker.TRACE_COUNT["step"] - before
-    return state, jax.device_get(outputs), traces
+    state, outputs = traced_at_most_once(lambda: tracker.track_sequence(params, CFG, frames), sequence._track_sequence)
+    return state, jax.device_get(outputs)
 
 
 def test_scan_equals_loop_and_step_traced_once(params, frames, scan_run):
-    state_s, out_s, scan_traces = scan_run
-    assert scan_traces == 1                       # one trace of step for the whole sequence
-    before = tracker.TRACE_COUNT["step"]
-    state_l, out_l = tracker.track_loop(params, CFG, frames)
-    assert tracker.TRACE_COUNT["step"] - before <= 1   # the loop's jitted step: once for T frames
+    state_s, out_s = scan_run                     # one trace of step for the whole sequence
+    state_l, out_l = traced_at_most_once(lambda: tracker.track_loop(params, CFG, frames),
+                                          sequence.jit_step)   # once for T frames
     assert out_s["valid"].any(), "tiny run produced no tracks; the test would be vacuous"
     assert _max_diff(out_s, out_l) < 1e-5
     np.testing.assert_array_equal(out_s["ids"], out_l["ids"])
@@ -67,9 +75,9 @@ def test_scan_equals_loop_and_step_traced_once(params, frames, scan_run):
     assert _max_diff({f: np.asarray(getattr(state_s, f))[live] for f in fields},
                      {f: np.asarray(getattr(state_l, f))[live] for f in fields}) < 1e-5
     # a second call with the same shapes does not retrace
-    before = tracker.TRACE_COUNT["step"]
-    tracker.track_sequence(params, CFG, frames)
-    assert tracker.TRACE_COUNT["step"] == before
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(sequence, "step", chex.assert_max_traces(sequence.step, n=0))
+        tracker.track_sequence(params, CFG, frames)
 
 
 def test_vmap_equals_loop_over_scenes(params, frames, scan_run):

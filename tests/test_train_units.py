@@ -253,7 +253,7 @@ def test_init_from_a_checkpoint_with_other_modules_reads_the_common_arrays(tmp_p
     from pfjax import models
     from pfjax.configs import get_config, override
     from pfjax.errors import DatasetError
-    from pfjax.train.checkpoint import load_params
+    from pfjax.models.load import load_params
 
     def random_params(cfg, seed):   # shapes of cfg's tree (traced, not compiled), random values
         rng = np.random.default_rng(seed)
@@ -297,7 +297,7 @@ def test_init_from_a_shipped_model_dir_equals_its_params(tmp_path):
     from pfjax import models
     from pfjax.configs import get_config, override
     from pfjax.models.export import save_model
-    from pfjax.train.checkpoint import load_params
+    from pfjax.models.load import load_params
 
     full, small = get_config("tiny"), override(get_config("tiny"), prediction=False)
     shapes = jax.eval_shape(lambda r: models.init(r, full), jax.random.PRNGKey(0))
@@ -316,30 +316,6 @@ def test_init_from_a_shipped_model_dir_equals_its_params(tmp_path):
     assert set(got) == set(flatten_dict(p_small)) and not any(k[0] == "motion_head" for k in got)
     for k, v in got.items():
         np.testing.assert_array_equal(v, want[k])
-
-
-def test_track_ref_noise_moves_live_slots_only_by_sigma_metres():
-    """train.track_ref_noise: live slots' reference point and box centre move together, by
-    N(0, sigma^2) metres in x and y (z untouched); dead slots do not move; the same key gives the
-    same noise."""
-    from pfjax.configs import get_config
-    from pfjax.train import step as S
-    from pfjax.tracker import init_state
-
-    cfg = get_config("tiny_f3")
-    cfg = cfg.replace(train=cfg.train.replace(track_ref_noise=0.5), tracker=cfg.tracker.replace(num_slots=512))
-    pc = cfg.model.pc_range
-    span = np.array([pc[3] - pc[0], pc[4] - pc[1]])
-    state = init_state(cfg)
-    live = np.arange(512) % 4 != 0
-    state = state.replace(live=jnp.asarray(live), ref=jnp.full((512, 3), 0.5), box=jnp.zeros((512, 10)))
-    a = S.jitter_track_refs(cfg, state, jax.random.key(3))
-    b = S.jitter_track_refs(cfg, state, jax.random.key(3))
-    np.testing.assert_array_equal(a.ref, b.ref)
-    moved = (np.asarray(a.ref[:, :2]) - 0.5) * span                    # metres
-    np.testing.assert_allclose(moved, np.asarray(a.box[:, :2]), atol=1e-4)
-    assert np.all(moved[~live] == 0) and np.all(np.asarray(a.ref[:, 2]) == 0.5)
-    assert 0.45 < moved[live].std() < 0.55 and abs(moved[live].mean()) < 0.05
 
 
 def test_f5_stage_is_f3_with_five_frame_clips_and_queue_and_inits_from_f3():

@@ -1,4 +1,4 @@
-"""Tracking-by-detection baselines on a detection results file (PFTRACK.md §8, issue 6 item 3).
+"""Tracking-by-detection baselines on a detection results file (docs/METHOD.md §8, issue 6 item 3).
 
     from pfjax.baselines import run_baseline
     results = run_baseline("kalman", dataroot, version, "val", "det.json", score_threshold=0.3)

@@ -7,7 +7,7 @@ tiny           tests: 2 cameras at 64x32, C=32, 16 queries, 12 slots; traces/run
 tiny_released  tests of pfjax convert: tiny in the released architecture, scaled-down VoVNet
 cpu_default    the model trainable on this 2-core CPU in a few hours (see its docstring)
 paper_s        PF-Track-S: 800x320, VoVNetV2-99, 500 queries, 256-d, 6 decoder layers
-paper_f        PF-Track-F: 1600x640, otherwise paper_s (max_age 6, PFTRACK.md §4)
+paper_f        PF-Track-F: 1600x640, otherwise paper_s (max_age 6, docs/METHOD.md §4.3)
 =============  ===========================================================================
 
 ``get_config("cpu_default:max_age=3,extension=False")`` applies overrides to the tracker or
@@ -60,7 +60,7 @@ def cpu_default() -> Config:
     matmuls, two residual 3x3 blocks; ~0.8 GFLOP for six images) because XLA:CPU runs matmuls far
     closer to peak than small convolutions; the decoder over 1056 keys is the rest. 96 slots are
     >1.5x the tracked objects a synthetic (or nuScenes) frame holds in range.
-    History of the choices (BENCHMARKS.md "First results"): with 150 queries the learned
+    History of the choices (docs/RESEARCH_LOG.md): with 150 queries the learned
     reference points lie ~8 m apart over the 102 m square, and an f1 run stalled at a ~4 m
     matched-centre error (about half that spacing) with a classifier that ignored the images
     (same scores on grey frames). The backbone starts from random weights (none pretrained exist
@@ -102,7 +102,7 @@ def paper_s() -> Config:
 
 
 def paper_f() -> Config:
-    """PF-Track-F (full-res): 1600x640, otherwise paper_s; max_age 6 (PFTRACK.md §4)."""
+    """PF-Track-F (full-res): 1600x640, otherwise paper_s; max_age 6 (docs/METHOD.md §4.3)."""
     cfg = paper_s()
     return cfg.replace(name="paper_f", model=cfg.model.replace(image_size=(1600, 640)),
                        tracker=cfg.tracker.replace(max_age=6))
@@ -120,16 +120,15 @@ CONFIGS = {"tiny": tiny, "tiny_released": tiny_released, "cpu_default": cpu_defa
 
 
 # ---------------------------------------------------------------------------------------
-# Training stages (PFTRACK.md §6; owned by pfjax/train). f1: single-frame detector, all
+# Training stages (docs/METHOD.md §6.8; owned by pfjax/train). f1: single-frame detector, all
 # queries fresh; f3: 3-frame clips (the tracker), initialised from an f1 checkpoint:
 #   pfjax train --config f1 --dataroot D --workdir runs/f1
 #   pfjax train --config f3 --dataroot D --workdir runs/f3 --init runs/f1
-# (pfjax's optional f0 before f1: the image branch alone, on the auxiliary 2-D loss; the released
-# code's optional f5 after f3: 5-frame clips and queue, --init runs/f3.)
+# (The released code's optional f5 after f3: 5-frame clips and queue, --init runs/f3.)
 # ---------------------------------------------------------------------------------------
 def _stage(base, stage: str, **train) -> Config:
     cfg = base()
-    clip_len = {"f0": 1, "f1": 1, "f5": 5}.get(stage, 3)
+    clip_len = {"f1": 1, "f5": 5}.get(stage, 3)
     return cfg.replace(name=f"{cfg.name}_{stage}" if cfg.name != "cpu_default" else stage,
                        train=cfg.train.replace(stage=stage, clip_len=clip_len, **train))
 
@@ -138,19 +137,9 @@ def f1() -> Config:
     """CPU default detector stage: cpu_default model, 1-frame clips, B=2, 4000 steps at lr 4e-4
     (warmup 200), backbone at the full lr (it is trained from scratch), 128 GT slots (synthetic
     frames hold up to ~100 boxes in range). ~2.4-3.3 s/step on the 2-core box: ~3 h, so it is
-    trained across sessions (rerunning ``pfjax train`` resumes; f3 can start from any checkpoint)."""
+    trained over several runs (rerunning ``pfjax train`` resumes; f3 can start from any checkpoint)."""
     return _stage(cpu_default, "f1", batch_size=2, total_steps=4000, lr=4e-4, warmup_steps=200, backbone_lr_mult=1.0,
                   resize_range=(1.0, 1.1), gt_capacity=128, checkpoint_every=100)
-
-
-def f0() -> Config:
-    """pfjax's monocular pretraining of the image branch (backbone + neck + aux 2-D head on the
-    aux 2-D loss alone; the released code starts from an FCOS3D-pretrained backbone, none exists
-    here): the cpu_default model, 1-frame clips, B=8, lr 4e-4 (warmup 100), 20000 steps; the
-    transformer is not run, so a clip costs ~3% of an f1 clip (BENCHMARKS.md "Session 7"). f1 then
-    starts --init from it."""
-    return _stage(cpu_default, "f0", batch_size=8, total_steps=20000, lr=4e-4, warmup_steps=100, backbone_lr_mult=1.0,
-                  resize_range=(1.0, 1.1), gt_capacity=128, checkpoint_every=500, log_every=10)
 
 
 def f3() -> Config:
@@ -170,60 +159,62 @@ def f5() -> Config:
     return cfg.replace(model=cfg.model.replace(hist_len=5))
 
 
-# The shipped model's options beyond the paper (pfjax options, off in paper_s / paper_f; measured in
-# BENCHMARKS.md): the 3-D position embedding alone on the keys, and DETR3D-style point sampling under
+# The shipped model (pfjax/assets/model; `pfjax track` and `pfjax demo` use it by default): the cpu_default
+# model with two pfjax options beyond the paper (off in paper_s / paper_f; measured in BENCHMARKS.md and
+# docs/RESEARCH_LOG.md): the 3-D position embedding alone on the keys, and DETR3D-style point sampling under
 # every query's reference point and under every decoder layer's boxes.
 SHIPPED_OPTIONS = dict(multiview_pe=False, point_sampling=True, point_sampling_layers=True)
 
 
-def _gpu_stage(stage: str, **train) -> Config:
-    cfg = _stage(cpu_default, stage, resize_range=(1.0, 1.1), gt_capacity=128, keep_checkpoints=2, **train)
-    return cfg.replace(name=f"gpu_{stage}", model=cfg.model.replace(**SHIPPED_OPTIONS))
+def _shipped_stage(stage_fn, name: str, **train) -> Config:
+    cfg = stage_fn()
+    return cfg.replace(name=name, model=cfg.model.replace(**SHIPPED_OPTIONS),
+                       tracker=cfg.tracker.replace(record_threshold=0.3), train=cfg.train.replace(**train))
+
+
+def shipped_f1() -> Config:
+    """The shipped model's detector stage: f1 (B=2, lr 4e-4, backbone at the full lr) with SHIPPED_OPTIONS,
+    4000 steps (~1.1 s/step on the 2-core CPU box alone: ~75 min)."""
+    return _shipped_stage(f1, "shipped_f1")
+
+
+def shipped_f3() -> Config:
+    """The shipped model's tracker stage, --init a shipped_f1 run: f3 with SHIPPED_OPTIONS, B=2 3-frame clips at
+    lr 5e-5 (warmup 20), 450 steps, 8 false-positive tracks per frame (``fp_tracks``), record threshold 0.3
+    (at the released 0.4 the shipped detector starts almost no track)."""
+    return _shipped_stage(f3, "shipped_f3", lr=5e-5, warmup_steps=20, total_steps=450, fp_tracks=8)
+
+
+def shipped() -> Config:
+    """The shipped model as it tracks: shipped_f3 (its model and tracker settings)."""
+    return shipped_f3().replace(name="shipped")
+
+
+def _gpu_stage(stage_fn, name: str, **train) -> Config:
+    return stage_fn().replace(name=name).replace(train=stage_fn().train.replace(keep_checkpoints=2, **train))
 
 
 def gpu_f1() -> Config:
-    """Stage f1 on one GPU (experiments/train_gpu.py): the cpu_default model with SHIPPED_OPTIONS, so the
-    trained model tracks on the CPU as the shipped one does; B=16, lr 4e-4 (warmup 100), backbone at the
-    full lr (from scratch). train_gpu.py sets total_steps from the step time it measures."""
-    return _gpu_stage("f1", batch_size=16, total_steps=3000, lr=4e-4, warmup_steps=100, backbone_lr_mult=1.0,
+    """shipped_f1 on one GPU (experiments/train_pftrack.py --profile gpu): B=16, lr 4e-4 (warmup 100);
+    train_pftrack.py sets total_steps from the step time it measures."""
+    return _gpu_stage(shipped_f1, "gpu_f1", batch_size=16, total_steps=3000, warmup_steps=100,
                       checkpoint_every=500, log_every=10)
 
 
 def gpu_f3() -> Config:
-    """Stage f3 on one GPU, --init a gpu_f1 run: B=8 3-frame clips, lr 2e-4 (warmup 50), backbone lr x0.1
-    (the released recipe); total_steps set by experiments/train_gpu.py."""
-    return _gpu_stage("f3", batch_size=8, total_steps=1000, lr=2e-4, warmup_steps=50, checkpoint_every=250,
-                      log_every=10)
-
-
-def cpu_f1() -> Config:
-    """Stage f1 on this 2-core CPU box (experiments/train_pftrack.py --profile cpu): f1 (B=2, lr 4e-4,
-    backbone at the full lr) with SHIPPED_OPTIONS, 4000 steps (~1.1 s/step alone: ~75 min)."""
-    cfg = f1()
-    return cfg.replace(name="cpu_f1", model=cfg.model.replace(**SHIPPED_OPTIONS))
-
-
-def cpu_f3() -> Config:
-    """Stage f3 on this CPU box, --init a cpu_f1 run: f3 (B=2, lr 2e-4, backbone lr x0.1) with
-    SHIPPED_OPTIONS, 1500 steps (~5.4 s/step alone: ~2.3 h)."""
-    cfg = f3()
-    return cfg.replace(name="cpu_f3", model=cfg.model.replace(**SHIPPED_OPTIONS),
-                       train=cfg.train.replace(total_steps=1500, warmup_steps=50, checkpoint_every=50))
+    """shipped_f3 on one GPU, --init a gpu_f1 run: B=8 3-frame clips, lr 2e-4 (shipped_f3's 5e-5 at B=2,
+    scaled with the batch; warmup 50), backbone lr x0.1; total_steps set by experiments/train_pftrack.py."""
+    return _gpu_stage(shipped_f3, "gpu_f3", batch_size=8, total_steps=1000, lr=2e-4, warmup_steps=50,
+                      checkpoint_every=250, log_every=10)
 
 
 def _tiny_train(stage: str) -> Config:
     # optax's jitted Hungarian: on 16 x 16 costs it is ~2x faster than the host callbacks of
-    # "hungarian_host" (the default, for the CPU default's 500 x 128 costs; BENCHMARKS.md "Session 8").
+    # "hungarian_host" (the default, for the CPU default's 500 x 128 costs; BENCHMARKS.md "Training step time").
     cfg = _stage(tiny, stage, batch_size=4, total_steps=450, warmup_steps=0, lr=2e-3, gt_capacity=16,
                  checkpoint_every=10, matcher="hungarian")
     # No dropout: the training tests overfit a few clips (and compare runs to float tolerance).
     return cfg.replace(model=cfg.model.replace(dropout=0.0))
-
-
-def tiny_f0() -> Config:
-    """Test stage: the tiny model's image branch (+ its aux 2-D head), B=4, lr 2e-3 no warmup."""
-    cfg = _tiny_train("f0")
-    return cfg.replace(model=cfg.model.replace(aux_2d=True))
 
 
 def tiny_f1() -> Config:
@@ -249,42 +240,65 @@ def paper_s_f3() -> Config:
                   gridmask_prob=0.7, gt_capacity=128, checkpoint_every=1000)
 
 
-CONFIGS.update(f0=f0, f1=f1, f3=f3, f5=f5, gpu_f1=gpu_f1, gpu_f3=gpu_f3, cpu_f1=cpu_f1, cpu_f3=cpu_f3, tiny_f0=tiny_f0, tiny_f1=tiny_f1, tiny_f3=tiny_f3, paper_s_f1=paper_s_f1, paper_s_f3=paper_s_f3)
+CONFIGS.update(f1=f1, f3=f3, f5=f5, shipped=shipped, shipped_f1=shipped_f1, shipped_f3=shipped_f3, gpu_f1=gpu_f1,
+               gpu_f3=gpu_f3, tiny_f1=tiny_f1, tiny_f3=tiny_f3, paper_s_f1=paper_s_f1, paper_s_f3=paper_s_f3)
 
 def override(cfg: Config, **kw) -> Config:
-    """Set fields by name in whichever section (tracker, model, backbone, train, top) has them."""
-    sections = {"tracker": cfg.tracker, "model": cfg.model, "train": cfg.train}
-    top = {}
+    """Set fields by name: the config's own (``name``, ``seed``) first, then whichever section (tracker,
+    model, train, backbone) has the field; ``section.field`` names the section (``backbone.name="resnet50"``)."""
+    sections = dict(tracker=cfg.tracker, model=cfg.model, train=cfg.train, backbone=cfg.model.backbone)
+    own = {f.name for f in dataclasses.fields(cfg)} - set(sections)
+    top, changes = {}, {name: {} for name in sections}
     for key, value in kw.items():
-        for sec_name, sec in sections.items():
-            if key in {f.name for f in dataclasses.fields(sec)}:
-                sections[sec_name] = sec.replace(**{key: value})
-                break
-        else:
-            if key in {f.name for f in dataclasses.fields(cfg.model.backbone)}:
-                sections["model"] = sections["model"].replace(
-                    backbone=sections["model"].backbone.replace(**{key: value}))
-            elif key in {f.name for f in dataclasses.fields(cfg)}:
-                top[key] = value
-            else:
-                raise KeyError(f"unknown config field {key!r}")
-    return cfg.replace(**sections, **top)
+        sec_name, _, field = key.rpartition(".")
+        if not sec_name and field in own:
+            top[field] = value
+            continue
+        sec_name = sec_name or next((n for n, sec in sections.items() if _has(sec, field)), None)
+        if sec_name not in sections or not _has(sections[sec_name], field):
+            raise KeyError(f"unknown config field {key!r}")
+        changes[sec_name][field] = value
+    model = cfg.model.replace(**changes["model"])
+    model = model.replace(backbone=model.backbone.replace(**changes["backbone"]))
+    return cfg.replace(tracker=cfg.tracker.replace(**changes["tracker"]), model=model,
+                       train=cfg.train.replace(**changes["train"]), **top)
+
+
+def _has(section, key: str) -> bool:
+    return key in {f.name for f in dataclasses.fields(section)}
 
 
 # Fields added after training runs began recording their config, with the value every run recorded
 # before the field existed had (a recorded dict without the field gets this, not today's default).
-LEGACY_VALUES = {ModelConfig: {"multiview_pe": False}, TrainConfig: {"valid_flag": False, "pe_align_weight": 0.0}}
+LEGACY_VALUES = {ModelConfig: {"multiview_pe": False}, TrainConfig: {"valid_flag": False}}
+
+# Fields that were removed (options that did not earn their place, dead fields), with the one value that
+# gives today's behaviour: a record holding that value reads as today's config; any other value is a KeyError
+# (that model needs code pfjax no longer has).
+REMOVED_FIELDS = {
+    BackboneConfig: {"dtype": "float32"},
+    ModelConfig: {"aux_2d_pe": False, "image_queries": 0, "image_query_peaks": False},
+    TrackerConfig: {"extended_score": "current", "birth_suppression": 0.0, "reanchor": 0.0},
+    TrainConfig: {"track_ref_noise": 0.0, "pe_align_weight": 0.0, "extra": ()},
+    Config: {"note": None},
+}
 
 
 def config_from_dict(d: dict) -> Config:
     """The inverse of ``Config.to_dict()`` (e.g. a training workdir's config.json ``config``):
     lists become tuples, a field added since the record was written takes its ``LEGACY_VALUES``
-    value, unknown keys are a KeyError naming them."""
+    value, a removed field holding its ``REMOVED_FIELDS`` value is dropped, other unknown keys (or a
+    removed option switched on) are a KeyError naming them."""
     def build(cls, data):
         fields = {f.name: f for f in dataclasses.fields(cls)}
+        removed = REMOVED_FIELDS.get(cls, {})
+        gone = {k for k in set(data) - set(fields) if k in removed and _tuples(data[k]) == removed[k]}
+        data = {k: v for k, v in data.items() if k not in gone}
         unknown = set(data) - set(fields)
         if unknown:
-            raise KeyError(f"unknown {cls.__name__} field(s) {sorted(unknown)}")
+            raise KeyError(f"unknown {cls.__name__} field(s) {sorted(unknown)}"
+                           + (" (removed options, set here to a value pfjax no longer runs: "
+                              f"{ {k: data[k] for k in sorted(unknown & set(removed))} })" if unknown & set(removed) else ""))
         kw = {k: v for k, v in LEGACY_VALUES.get(cls, {}).items() if k not in data}
         for k, v in data.items():
             sub = getattr(cls, k, None)
@@ -301,8 +315,11 @@ def _tuples(v):
 
 
 def _field_default(cfg: Config, key: str):
-    for sec in (cfg.tracker, cfg.model, cfg.train, cfg.model.backbone, cfg):
-        if key in {f.name for f in dataclasses.fields(sec)}:
+    """The value ``key`` (``field`` or ``section.field``) has in ``cfg`` now, where ``override`` would set it."""
+    sec_name, _, key = key.rpartition(".")
+    sections = dict(tracker=cfg.tracker, model=cfg.model, train=cfg.train, backbone=cfg.model.backbone)
+    for sec in [sections[sec_name]] if sec_name in sections else [cfg, *sections.values()]:
+        if _has(sec, key) and not dataclasses.is_dataclass(getattr(sec, key)):
             return getattr(sec, key)
     return None
 
@@ -326,25 +343,32 @@ def _split_top_level(s: str) -> list:
     return items + [s[start:]]
 
 
-def apply_overrides(cfg: Config, overrides: str) -> Config:
-    """``"field=value,field=value"`` (values parsed as Python literals, tuples too:
-    ``image_size=(640,224)``) applied to ``cfg``; a word where a number / bool / tuple belongs is
-    a ValueError naming field and value."""
-    if not overrides:
-        return cfg
+def parse_overrides(overrides: str) -> dict:
+    """``"field=value,field=value"`` -> {field: value}, values parsed as Python literals (tuples too:
+    ``image_size=(640,224)``; a comma inside brackets does not split), a word that is no literal kept
+    as a string."""
     kw = {}
-    for item in _split_top_level(overrides):
+    for item in _split_top_level(overrides or ""):
+        if not item.strip():
+            continue
         k, _, v = item.partition("=")
         try:
             kw[k.strip()] = ast.literal_eval(v.strip())
         except (ValueError, SyntaxError):
             kw[k.strip()] = v.strip()
+    return kw
+
+
+def apply_overrides(cfg: Config, overrides: str) -> Config:
+    """``parse_overrides(overrides)`` applied to ``cfg``; a word where a number / bool / tuple belongs is
+    a ValueError naming field and value."""
+    kw = parse_overrides(overrides)
     for k, v in kw.items():   # a word where a number / bool / tuple belongs is a typo, not a value
         now = _field_default(cfg, k)
         if isinstance(v, str) and now is not None and not isinstance(now, str):
             raise ValueError(f"config field {k}={v!r}: expected a {type(now).__name__} like {now!r}")
-    return override(cfg, **kw)
+    return override(cfg, **kw) if kw else cfg
 
 
 __all__ = ["Config", "ModelConfig", "TrackerConfig", "TrainConfig", "BackboneConfig",
-           "get_config", "override", "apply_overrides", "config_from_dict", "CONFIGS"]
+           "get_config", "override", "apply_overrides", "parse_overrides", "config_from_dict", "CONFIGS"]

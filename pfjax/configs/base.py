@@ -6,13 +6,12 @@ of ``jax.jit``. Derive variants with ``cfg.replace(...)`` / ``dataclasses.replac
     cfg = get_config("tiny")
     cfg = cfg.replace(tracker=cfg.tracker.replace(max_age=3))
 
-Sections: ``model`` (architecture, PFTRACK.md §2-4), ``tracker`` (life cycle and
+Sections: ``model`` (architecture, docs/METHOD.md §2-4), ``tracker`` (life cycle and
 propagation, §4-5), ``train`` (owned by the training code, §6: it adds its fields there).
 """
 from __future__ import annotations
 
 import dataclasses
-from typing import Optional
 
 from pfjax.classes import PC_RANGE, POSITION_RANGE, TRACKING_LABELS
 
@@ -41,7 +40,6 @@ class BackboneConfig(_Replace):
     vovnet_out: tuple = (256, 512, 768, 1024)
     vovnet_blocks: tuple = (1, 3, 9, 3)
     vovnet_layers: int = 5
-    dtype: str = "float32"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -65,7 +63,7 @@ class ModelConfig(_Replace):
     pc_range: tuple = PC_RANGE
     position_range: tuple = POSITION_RANGE
     multiview_pe: bool = True          # + adapt_pos3d(sine(camera, row, column)) on the keys (released
-                                       # code's with_multiview=True; False: the 3-D PE alone, sessions 1-3)
+                                       # code's with_multiview=True; False: the 3-D PE alone, as the first f1 recipes)
     pe_pixel_offset: float = 0.5       # frustum pixel u = (column + offset) * stride (pixel centres); the released
                                        # code's position_embeding uses column * stride (0.0; paper_s / paper_f)
     # Detection query content (§2): "zeros" (PETR) | "learned" (the released tracker's query_feat_embedding, a
@@ -99,16 +97,8 @@ class ModelConfig(_Replace):
     # pfjax option, not in the paper: a per-token 2-D head on the camera features (class of the
     # front-most GT box whose projection covers the token + log depth of its centre), trained by
     # pfjax.train.aux2d, as Focal-PETR / StreamPETR supervise image features. For backbones trained
-    # from scratch (no pretrained weights exist here); at inference used by image_queries and point_sampling.
+    # from scratch (no pretrained weights exist here); at inference read by point_sampling.
     aux_2d: bool = False
-    # pfjax option: the aux 2-D head reads the tokens' 3-D position embedding too (a per-token linear
-    # head on translation-equivariant CNN features cannot tell a token's row, i.e. the ground-plane
-    # depth cue); no new parameters.
-    aux_2d_pe: bool = False
-    # pfjax option, not in the paper (pfjax.models.image_queries): P more fresh queries per frame,
-    # lifted from the P camera tokens the aux 2-D head scores highest (needs aux_2d); 0 = off.
-    image_queries: int = 0
-    image_query_peaks: bool = False    # ... from the local maxima of the 2-D score map only (measured: BENCHMARKS.md)
     # pfjax option, not in the paper (pfjax.models.point_sampling, DETR3D's feature sampling): each
     # query's content starts from the camera features (and aux 2-D outputs) under its reference point.
     point_sampling: bool = False
@@ -126,11 +116,6 @@ class ModelConfig(_Replace):
         if self.stride != 16:   # every backbone here ends at C4 / stride 16; another value would misplace the PE grid
             raise ValueError(f"config field stride={self.stride!r}: the backbones output stride-16 maps only")
 
-    @property
-    def num_fresh(self) -> int:
-        """Fresh detection queries per frame: M learned + P image queries."""
-        return self.num_queries + self.image_queries
-
 
 @dataclasses.dataclass(frozen=True)
 class TrackerConfig(_Replace):
@@ -140,42 +125,26 @@ class TrackerConfig(_Replace):
     max_age: int = 7                   # consecutive misses until death (< fut_len)
     emit_extended: bool = True         # output extended (low-score) tracks too
     output_threshold: float = 0.2      # min score of an emitted box
-    extended_score: str = "current"    # score an extended track carries (and is emitted with): "current" =
-                                       # its own query's score this frame (released), "last" = its last
-                                       # confident frame's (pfjax option: the protocol ranks a track by
-                                       # the mean score of its boxes; measured: experiments/output_policy.py)
     max_outputs: int = 150             # K_out boxes per frame
     output_range: float = 61.2         # |cx|, |cy| limit of emitted boxes, metres
     class_filter: bool = True          # only the 7 tracking classes live and are emitted
     tracking_labels: tuple = TRACKING_LABELS
     ego_rotate: bool = True            # rotate yaw/velocity/stored motion by ego motion (§4 option)
-    birth_suppression: float = 0.0     # pfjax option, not in the released code: a fresh query is not born
-                                       # within this many metres (xy) of a same-class track that lives on
-                                       # this frame, nor of a higher-scoring same-class birth candidate
-                                       # (0 = off, the released behaviour; measured: experiments/birth_suppression.py)
-    reanchor: float = 0.0              # pfjax option, not in the released code: a track living on this frame
-                                       # takes the outputs (box, feature, score, forecast) of its mutually
-                                       # nearest same-class birth candidate within this many metres (xy), keeping
-                                       # its id; that query is not born (0 = off; BENCHMARKS.md "Session 11")
     drop_outside: bool = True          # a track whose propagated ref point leaves pc_range (x, y) dies
                                        # (pfjax: PETR clips such refs; the slot would leak otherwise)
-
-    def __post_init__(self):
-        if self.extended_score not in ("current", "last"):
-            raise ValueError(f"config field extended_score={self.extended_score!r}: use 'current' or 'last'")
 
 
 @dataclasses.dataclass(frozen=True)
 class TrainConfig(_Replace):
     """Training-stage settings; the training code (pfjax/train) owns and extends this section."""
-    stage: str = "f3"                  # f0 (image branch alone, pfjax) | f1 (single-frame detector) | f3 (3-frame clips) | f5 (5-frame clips, released code)
+    stage: str = "f3"                  # f1 (single-frame detector) | f3 (3-frame clips) | f5 (5-frame clips, released code)
     clip_len: int = 3                  # frames per clip (f1: 1)
     batch_size: int = 2                # B clips per step (global, over all devices)
     total_steps: int = 2000            # schedule length; `pfjax train --steps` overrides
     split: str = "train"
     gt_capacity: int = 64              # G GT slots per frame asked of the loader (matching is Q x G)
     valid_flag: bool = True            # only GT with LiDAR/radar points are targets (released code's
-                                       # use_valid_flag=True; False: every annotation, as sessions 1-3 did)
+                                       # use_valid_flag=True; False: every annotation, as the first f1 recipes)
     # Optimiser (§6).
     lr: float = 2e-4
     weight_decay: float = 0.01
@@ -186,10 +155,6 @@ class TrainConfig(_Replace):
     fp_tracks: int = 0                 # pfjax option (MOTR's false-positive track insertion, not in the
                                        # released code): per frame the n best-scoring unmatched fresh queries
                                        # become tracks holding no GT, background next frame (pfjax.train.assignment)
-    track_ref_noise: float = 0.0       # pfjax option (query denoising as DN-DETR, not in the released code):
-                                       # N(0, sigma^2) metres on the xy of every live track query's propagated
-                                       # reference point in training, so one that keeps its old position pays
-                                       # for it and has to re-localise its object (pfjax.train.step)
     matcher: str = "hungarian_host"    # pfjax.train.matching.MATCHERS (scipy on the host, as the released
                                        # code's HungarianAssigner3D; "hungarian": optax's jitted solver)
     cls_weight: float = 2.0            # focal, in the cost and the loss
@@ -199,7 +164,6 @@ class TrainConfig(_Replace):
     focal_gamma: float = 2.0
     motion_weight: float = 0.5         # lambda_f
     aux_2d_weight: float = 1.0         # auxiliary 2-D loss (only with model.aux_2d)
-    pe_align_weight: float = 0.0       # position-embedding alignment (pfjax.train.pe_align; 0 = off)
     # Augmentation, one per clip (§6).
     resize_range: tuple = (1.0, 1.0)   # random scale of the loader's image before the crop
     gridmask_prob: float = 0.0         # GridMask probability (paper 0.7)
@@ -207,7 +171,6 @@ class TrainConfig(_Replace):
     checkpoint_every: int = 100
     keep_checkpoints: int = 3
     log_every: int = 1
-    extra: tuple = ()                  # free (key, value) pairs until fields are added
 
 
 @dataclasses.dataclass(frozen=True)
@@ -217,4 +180,3 @@ class Config(_Replace):
     tracker: TrackerConfig = TrackerConfig()
     train: TrainConfig = TrainConfig()
     seed: int = 0
-    note: Optional[str] = None

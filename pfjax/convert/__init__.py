@@ -28,13 +28,6 @@ BLOCKS = {"backbone": "backbone (VoVNetV2-99)", "input_proj": "PETR head: input 
 NECK = ("lateral4", "lateral5", "fpn_out")
 
 
-def abstract_params(cfg):
-    import jax
-
-    from pfjax import models
-    return jax.eval_shape(lambda r: models.init(r, cfg), jax.random.PRNGKey(0))
-
-
 def _flat_shapes(tree) -> dict:
     from flax.traverse_util import flatten_dict
     return {k: tuple(v.shape) for k, v in flatten_dict(_plain(tree)).items()}
@@ -53,7 +46,10 @@ def block_of(path: tuple) -> str:
 
 def layout(cfg, stage: str, abstract=None):
     """[(rule, [(torch key, expected shape), ...including tied copies])] for ``cfg`` and ``stage``."""
-    shapes = _flat_shapes(abstract if abstract is not None else abstract_params(cfg))
+    if abstract is None:
+        from pfjax.models.load import abstract_params
+        abstract = abstract_params(cfg)
+    shapes = _flat_shapes(abstract)
     out = []
     for r in rules(cfg, stage):
         want = torch_shapes(r, shapes)

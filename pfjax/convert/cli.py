@@ -51,7 +51,8 @@ def _sha256(path) -> str:
     return h.hexdigest()
 
 
-def print_report(table, block_counts, file=sys.stdout):
+def print_report(table, block_counts, file=None):
+    file = file or sys.stdout   # looked up at call time, so a redirected stdout is honoured
     w = max(len(k) for k, _, _ in table)
     print(f"{'torch key'.ljust(w)}  {'shape':<22}  pfjax parameter", file=file)
     for k, s, target in table:
@@ -83,7 +84,7 @@ def run(args) -> int:
         cfg = get_config(name)
     except (KeyError, ValueError) as e:
         raise DatasetError(f"bad --config: {str(e).strip(chr(39))}", field="config", value=args.config) from None
-    from pfjax.convert import abstract_params
+    from pfjax.models.load import abstract_params
     abstract = abstract_params(cfg)
     params, table = convert(sd, cfg, stage, abstract, source=args.torch)
     block_counts = counts(cfg, stage, abstract)

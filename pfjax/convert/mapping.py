@@ -128,7 +128,7 @@ def check_layout(cfg, stage: str):
         raise DatasetError(f"unknown stage {stage!r} (use f1 or f3)", field="stage", value=stage)
     want = dict(backbone=(m.backbone.name, "vovnet99"), multiview_pe=(m.multiview_pe, True),
                 reasoning_layers=(m.reasoning_layers, "released"), aux_2d=(m.aux_2d, False),
-                image_queries=(m.image_queries, 0), point_sampling=(m.point_sampling, False), num_classes=(m.num_classes, 10))
+                point_sampling=(m.point_sampling, False), num_classes=(m.num_classes, 10))
     if stage == "f3":
         want.update(query_feat=(m.query_feat, "learned"), query_refinement=(m.query_refinement, True),
                     cross_frame=(m.cross_frame, True), cross_object=(m.cross_object, True),

@@ -4,7 +4,7 @@
 
 Per keyframe: the cameras' images resized + bottom-cropped like PF-Track, each camera's
 lidar2img after that, l2g, timestamp; GT boxes of the 10 detection classes in that frame's
-LiDAR coordinates (box code of PFTRACK.md §1), velocity as the devkit's ``box_velocity``
+LiDAR coordinates (box code of docs/METHOD.md §1.3), velocity as the devkit's ``box_velocity``
 rotated into the LiDAR frame (z velocity zeroed first, as mmdet3d does; an undefined velocity
 -- a lone annotation, or neighbours more than 1.5 s (centred: 3 s) apart -- becomes 0 with ``gt_velocity_valid`` False,
 mmdet3d's NaN -> 0 rule), stable instance ids, future centres of up to ``future_len``
@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import dataclasses
 import warnings
-from pathlib import Path
 
 import numpy as np
 
@@ -66,6 +65,19 @@ class LoaderConfig:
     def preprocess_key(self) -> dict:
         return dict(final_size=list(self.final_size), resize_scale=self.resize_scale, method="pil-draft+cv2-area/linear")
 
+
+
+def loader_config(cfg, *, training: bool = False, **kw) -> LoaderConfig:
+    """The loader settings a model config (``pfjax.configs.Config``) asks for: its cameras and image size;
+    ``training``: also the images at the largest random scale (``train.resize_range``, the clip sampler
+    crops them), ``train.gt_capacity`` GT slots and ``model.fut_len`` future keyframes. ``kw`` on top."""
+    m = cfg.model
+    w, h = m.image_size
+    s = max(cfg.train.resize_range) if training else 1.0
+    base = dict(final_size=(int(round(w * s)), int(round(h * s))), cameras=tuple(CAMERAS[: m.num_cameras]))
+    if training:
+        base.update(gt_capacity=cfg.train.gt_capacity, future_len=m.fut_len)
+    return LoaderConfig(**{**base, **kw})
 
 def split_scene_names(tables: Tables, split: str) -> list[str]:
     """Scene names of ``split`` present in the scene table, in table order.

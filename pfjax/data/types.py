@@ -1,6 +1,6 @@
 """What the loader hands to the model, training and evaluation: one scene as fixed-shape arrays.
 
-All geometry of frame t is in that frame's LiDAR (LIDAR_TOP) coordinates (PFTRACK.md §1);
+All geometry of frame t is in that frame's LiDAR (LIDAR_TOP) coordinates (docs/METHOD.md §1.2);
 frames are linked only through ``l2g``.
 """
 from __future__ import annotations

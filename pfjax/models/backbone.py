@@ -1,4 +1,4 @@
-"""Backbone + neck: images of all cameras -> one stride-16 feature map each (PFTRACK.md §2).
+"""Backbone + neck: images of all cameras -> one stride-16 feature map each (docs/METHOD.md §2.1).
 
 * ``SmallCNN``: the CPU default, space-to-depth patch stages at strides 4, 8, 16 (GroupNorm,
   ReLU, optional residual 3x3 blocks) and a 1x1 projection to C.
@@ -66,7 +66,7 @@ class Conv3x3(nn.Module):
     """A 3x3, stride-1, 'SAME' convolution written as im2col + one matmul: the parameters and the
     output of ``nn.Conv(features, (3, 3), padding=1)`` (kernel [3, 3, Cin, Cout], bias [Cout]), but
     its gradients are matmuls too. Inside the jitted training step XLA:CPU emitted the kernel
-    gradient of ``nn.Conv`` as a slow loop (0.84 of a 3.3 s f1 step; BENCHMARKS.md "Session 8")."""
+    gradient of ``nn.Conv`` as a slow loop (0.84 of a 3.3 s f1 step; BENCHMARKS.md "Training step time")."""
     features: int
 
     @nn.compact

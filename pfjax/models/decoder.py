@@ -1,4 +1,4 @@
-"""PETR transformer decoder (PFTRACK.md §2) and the post-norm attention layers reused by
+"""PETR transformer decoder (docs/METHOD.md §2.4) and the post-norm attention layers reused by
 past and future reasoning.
 
 Masks are boolean ``[..., q, k]`` (True = may attend). Every query keeps at least one

@@ -1,4 +1,4 @@
-"""Future reasoning (paper §3.3, PFTRACK.md §4): motion prediction.
+"""Future reasoning (paper §3.3, docs/METHOD.md §4.1): motion prediction.
 
 ``fut_len`` zero-initialised motion tokens per query attend to that query's detached
 history (self-attention among themselves, cross-attention to the queue); the time

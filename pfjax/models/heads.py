@@ -1,6 +1,6 @@
-"""Classification and box-regression heads (PFTRACK.md §2, §3 track refinement).
+"""Classification and box-regression heads (docs/METHOD.md §2.5, §3.4 track refinement).
 
-Box code (PFTRACK.md §1): (cx, cy, log w, log l, cz, log h, sin yaw, cos yaw, vx, vy); the
+Box code (docs/METHOD.md §1.3): (cx, cy, log w, log l, cz, log h, sin yaw, cos yaw, vx, vy); the
 centre channels (0, 1, 4) are offsets in logit space around the reference point, decoded
 as ``sigmoid(reg + logit(ref))`` and de-normalised by ``pc_range`` to metres.
 """

@@ -1,4 +1,4 @@
-"""Past reasoning (paper §3.2, PFTRACK.md §3): query refinement (cross-frame attention over
+"""Past reasoning (paper §3.2, docs/METHOD.md §3): query refinement (cross-frame attention over
 each query's own query queue with a time embedding, then cross-object attention over all
 valid queries with the 3-D query embedding) and track refinement (new cls/reg MLPs).
 

@@ -1,4 +1,4 @@
-"""PETR 3-D position embedding of the camera tokens, and sine embeddings (PFTRACK.md §2).
+"""PETR 3-D position embedding of the camera tokens, and sine embeddings (docs/METHOD.md §2.2-2.3).
 
 For each stride-16 pixel (u, v) and ``D`` LID depth bins ``d_i = 1 + (61.2-1)/(D(D+1)) i(i+1)``
 the frustum point (u d, v d, d, 1) is mapped by inverse(lidar2img) into LiDAR space,

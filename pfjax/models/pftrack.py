@@ -12,11 +12,11 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from pfjax.jit import compiler_options, fast_key, is_traced
 from pfjax.models.backbone import make_backbone, normalize_images
 from pfjax.models.decoder import PETRDecoder
 from pfjax.models.future_reasoning import MotionHead
 from pfjax.models.heads import CENTRE, Aux2DHead, ClsHead, RegHead, box_ref, decode_box, denormalize_centre
-from pfjax.models.image_queries import lift_image_queries
 from pfjax.models.past_reasoning import CrossFrameAttention, CrossObjectAttention, TrackRefinement
 from pfjax.models.petr import MultiviewEmbedding, PositionEmbedding3D, QueryPositionEmbedding, TimeEmbedding
 from pfjax.models.point_sampling import PointSampling
@@ -54,8 +54,6 @@ class PFTrack(nn.Module):
 
     def setup(self):
         c = self.cfg
-        if c.image_queries and not c.aux_2d:
-            raise ValueError(f"model.image_queries={c.image_queries} needs model.aux_2d=True (its 2-D head picks the tokens)")
         C = c.embed_dim
         self.backbone = make_backbone(c.backbone)
         self.input_proj = nn.Dense(C)
@@ -96,7 +94,7 @@ class PFTrack(nn.Module):
         caller: dead slots hold zeros) -> dict of FrameOutputs fields."""
         c = self.cfg
         pc = tuple(c.pc_range)
-        M, K, C = c.num_fresh, track_feat.shape[0], c.embed_dim
+        M, K, C = c.num_queries, track_feat.shape[0], c.embed_dim
         # Camera tokens with PETR 3-D position embedding (keys only).
         fmap = self.input_proj(self.backbone(normalize_images(images)))    # [N, h, w, C]
         n, h, w, _ = fmap.shape
@@ -104,18 +102,13 @@ class PFTrack(nn.Module):
         if c.multiview_pe:
             mem_pos = mem_pos + self.multiview_embedding(n, h, w)
         image_logits = None
-        if c.aux_2d:   # [N, h, w, 10 + 1]; with aux_2d_pe the head also sees where each token's ray points
-            image_logits = self.aux_2d_head(fmap + mem_pos if c.aux_2d_pe else fmap)
+        if c.aux_2d:   # [N, h, w, 10 + 1]
+            image_logits = self.aux_2d_head(fmap)
         memory, mem_pos = fmap.reshape(n * h * w, C), mem_pos.reshape(n * h * w, C)
-        # Queries: [M fresh (learned, then image queries) ; K track slots].
-        det_x = self.det_feat.astype(fmap.dtype) if c.query_feat == "learned" else jnp.zeros((c.num_queries, C), fmap.dtype)
-        det_ref = self.det_ref
-        if c.image_queries:
-            img_x, img_ref = lift_image_queries(image_logits, memory, lidar2img, c.image_queries, c.stride,
-                                                (c.depth_start, c.depth_max), pc, c.image_query_peaks)
-            det_x, det_ref = jnp.concatenate([det_x, img_x], 0), jnp.concatenate([det_ref, img_ref], 0)
+        # Queries: [M fresh ; K track slots].
+        det_x = self.det_feat.astype(fmap.dtype) if c.query_feat == "learned" else jnp.zeros((M, C), fmap.dtype)
         x = jnp.concatenate([det_x, track_feat], 0)
-        ref = jnp.concatenate([det_ref, track_ref], 0)
+        ref = jnp.concatenate([self.det_ref, track_ref], 0)
         valid = jnp.concatenate([jnp.ones((M,), bool), track_valid], 0)
         between = None
         if c.point_sampling:   # features under each query's reference point (and each layer's boxes)
@@ -190,30 +183,6 @@ def init(rng, cfg):
     return _init(rng, cfg)
 
 
-def is_traced(*trees):
-    """True when any leaf is a tracer (we are inside jit / vmap / eval_shape)."""
-    return any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(trees))
-
-
-def fast_key(rng):
-    """A threefry key -> an 'rbg' key made from its bits (deterministic). Threefry sampling
-    takes XLA:CPU seconds to compile per call site; rbg a fraction of that. Used for the
-    parameter initialisers and dropout."""
-    if jnp.issubdtype(rng.dtype, jax.dtypes.prng_key):
-        rng = jax.random.key_data(rng)
-    d = jnp.ravel(rng).astype(jnp.uint32)
-    d = jnp.concatenate([d, d])[:4] if d.shape[0] < 4 else d[:4]
-    return jax.random.wrap_key_data(d, impl="rbg")
-
-
-def compiler_options():
-    """XLA compile options for pfjax's own jits: ``PFJAX_XLA_OPT_LEVEL=0`` (set by the test
-    suite) compiles ~2x faster and runs ~2x slower; unset = XLA's default."""
-    import os
-    level = os.environ.get("PFJAX_XLA_OPT_LEVEL")
-    return None if level in (None, "") else {"xla_backend_optimization_level": int(level)}
-
-
 def _init_body(rng, cfg):
     frame = dummy_frame(cfg)
     variables = PFTrack(cfg.model).init({"params": fast_key(rng)}, frame["images"], frame["lidar2img"],
@@ -234,18 +203,6 @@ def apply_model(params, cfg, frame, track_feat, track_ref, track_queue, track_qu
     outputs = FrameOutputs(**out)
     aux = dict(num_valid=jnp.sum(outputs.valid))
     return outputs, aux
-
-
-def image_forward(params, cfg, images):
-    """The image branch alone: backbone + neck + auxiliary 2-D head (``model.aux_2d``), as stage
-    f0 trains it. images uint8 [N, H, W, 3] -> image_logits [N, h, w, 10 + 1] (class logits, log depth)."""
-    c = cfg.model
-    if not c.aux_2d or c.aux_2d_pe:
-        raise ValueError(f"image_forward needs model.aux_2d=True and aux_2d_pe=False (got {c.aux_2d}, {c.aux_2d_pe})")
-
-    def body(m, images):
-        return m.aux_2d_head(m.input_proj(m.backbone(normalize_images(images))))
-    return PFTrack(c).apply({"params": params}, images, method=body)
 
 
 def frame_forward(params, cfg, state, frame, *, train, rng=None):

@@ -4,7 +4,7 @@
 PETR's decoder reads the cameras only through global cross-attention, whose weights depend on
 the query solely through a learned position embedding; trained from scratch on a CPU budget those
 weights stay nearly query-independent, every query gets the same features and the same score
-(BENCHMARKS.md "First results"). Point sampling gives each query its own evidence before the
+(docs/RESEARCH_LOG.md). Point sampling gives each query its own evidence before the
 decoder: its reference point is projected into every camera, the token map is sampled there
 (bilinear), and
 
@@ -15,7 +15,7 @@ log depth (``model.aux_2d``; left out without it), so "an object is drawn here *
 comparison away. With ``model.point_sampling_layers`` the same module (shared weights) samples
 again after every decoder layer but the last, under that layer's box centres (DETR3D's iterative
 refinement; the reference point of a small object's query is often a token away from it). The
-global cross-attention of the decoder is unchanged. Measured: BENCHMARKS.md "Session 6".
+global cross-attention of the decoder is unchanged. Measured: docs/RESEARCH_LOG.md "2026-12-13: point sampling".
 """
 from __future__ import annotations
 

@@ -47,11 +47,11 @@ sets XLA's backend optimisation level of these jits (the tests use 0: faster com
 from pfjax.tracker.detect import detect_frame, detect_sequence
 from pfjax.tracker.life_cycle import allocate_births, emit, life_cycle, write_tracks
 from pfjax.tracker.propagation import ego_motion, forecast_step, propagate
-from pfjax.tracker.sequence import TRACE_COUNT, jit_step, step, track_loop, track_scenes, track_sequence
+from pfjax.tracker.sequence import jit_step, step, track_loop, track_scenes, track_sequence
 from pfjax.tracker.state import TrackerState, empty, init_state
 
 __all__ = [
     "TrackerState", "empty", "init_state", "propagate", "forecast_step", "ego_motion",
     "write_tracks", "life_cycle", "allocate_births", "emit", "step", "jit_step",
-    "track_sequence", "track_scenes", "track_loop", "TRACE_COUNT", "detect_frame", "detect_sequence",
+    "track_sequence", "track_scenes", "track_loop", "detect_frame", "detect_sequence",
 ]

@@ -26,7 +26,6 @@ import json
 import sys
 import time
 
-from pfjax.tracker.run import SHIPPED, detect_scene, run_scene  # noqa: F401  (light; kept importable from here)
 
 
 def add_arguments(p):
@@ -53,7 +52,9 @@ def run(args) -> int:
     from pfjax.data.loader import split_scene_names
     from pfjax.data.tables import Tables
     from pfjax.outputs import check_output_file, write_text_atomic
-    from pfjax.tracker.run import load_model, loader_config, run_scene
+    from pfjax.data import loader_config
+    from pfjax.models.load import load_model
+    from pfjax.tracker.run import detect_scene, run_scene
 
     # Everything the user named is checked before any work: the output, then the data, then the model.
     out_path = check_output_file(args.out)

@@ -1,4 +1,4 @@
-"""The stage-f1 detector alone: every frame decoded from an EMPTY tracker state (PFTRACK.md §6 f1).
+"""The stage-f1 detector alone: every frame decoded from an EMPTY tracker state (docs/METHOD.md §6.8 f1).
 
     from pfjax import tracker
     outputs = tracker.detect_sequence(params, cfg, frames)        # [T, K_det, ...] (jit(lax.scan))
@@ -26,7 +26,8 @@ import functools
 import jax
 import jax.numpy as jnp
 
-from pfjax.models.pftrack import compiler_options, frame_forward, is_traced
+from pfjax.jit import compiler_options, is_traced
+from pfjax.models.pftrack import frame_forward
 from pfjax.tracker.life_cycle import _fill
 from pfjax.tracker.state import init_state
 
@@ -35,7 +36,7 @@ K_DET = 300
 
 def select(cfg, out, k_det: int = K_DET) -> dict:
     """FrameOutputs of one frame -> the fresh queries' top ``k_det`` detections (fixed shape)."""
-    M = cfg.model.num_fresh
+    M = cfg.model.num_queries
     scores = out.scores[:M]
     n = min(k_det, M)
     top, idx = jax.lax.top_k(scores, n)

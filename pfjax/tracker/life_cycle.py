@@ -1,4 +1,4 @@
-"""Life cycle at inference (PFTRACK.md §4-5, paper Alg. B), factored so training can reuse
+"""Life cycle at inference (docs/METHOD.md §4-5, paper Alg. B), factored so training can reuse
 ``write_tracks`` with its own (MOTR) assignment.
 
 * ``write_tracks``: slot k takes the outputs of query ``source[k]`` (commit / birth), or keeps
@@ -6,9 +6,7 @@
 * ``life_cycle``: the inference policy: commit confident tracks, extend low-score ones along
   their forecast for < ``max_age`` frames, kill at ``max_age``, on a non-tracking class and
   (``drop_outside``) when propagated out of ``pc_range``,
-  birth confident fresh queries into free slots (highest score first; ``overflow`` flag),
-  optionally not near a live track or a better candidate (``birth_suppression``, pfjax), and
-  optionally moving a living track onto its nearest birth candidate instead (``reanchor``, pfjax).
+  birth confident fresh queries into free slots (highest score first; ``overflow`` flag).
 * ``emit``: the fixed-shape per-frame output (INTERFACES.md "Tracker outputs").
 """
 from __future__ import annotations
@@ -91,46 +89,6 @@ def allocate_births(candidate, score, free):
     return source, n_cand > n_free
 
 
-def living_tracks(outputs, state: TrackerState, committed, M: int):
-    """xy [K, 2] and class [K] of every slot on this frame: committed slots their refined box and
-    class, the others their propagated box and class."""
-    xy, labels = outputs.refined_boxes[:, :2], outputs.labels
-    return (jnp.where(committed[:, None], xy[M:], state.box[:, :2]),
-            jnp.where(committed, labels[M:], state.label))
-
-
-def near(a, b, label_a, label_b, radius):
-    """[A, B] bool: a_i and b_j are of one class and within ``radius`` m (xy)."""
-    return (jnp.sum((a[:, None] - b[None]) ** 2, -1) < radius ** 2) & (label_a[:, None] == label_b[None])
-
-
-def suppressed_births(outputs, state: TrackerState, candidate, committed, extend, M: int, radius: float):
-    """[M] bool: fresh query i lies within ``radius`` m (xy) of a same-class track living on this
-    frame (committed: its refined box; extended: its propagated box) or of a higher-scoring
-    same-class candidate that no track suppressed (one pass over the pairs, as Fast NMS)."""
-    fresh_xy, fresh_label, s = outputs.refined_boxes[:M, :2], outputs.labels[:M], outputs.scores[:M]
-    track_xy, track_label = living_tracks(outputs, state, committed, M)
-    by_track = jnp.any(near(fresh_xy, track_xy, fresh_label, track_label, radius) & (committed | extend)[None], 1)
-    rank = jnp.argsort(jnp.argsort(-s))                                                     # 0 = best score
-    better = (rank[None] < rank[:, None]) & (candidate & ~by_track)[None]                   # [i, j]: j outranks i
-    return by_track | jnp.any(near(fresh_xy, fresh_xy, fresh_label, fresh_label, radius) & better, 1)
-
-
-def reanchor_sources(outputs, state: TrackerState, candidate, committed, extend, M: int, radius: float):
-    """[K] int32: the fresh query whose outputs slot k takes (-1: none). A slot living on this frame
-    (committed: its refined box and class; extended: its propagated box and class) and a birth
-    candidate pair when they are of one class, within ``radius`` m (xy) and each other's nearest
-    such partner (mutual nearest neighbours: one-to-one without an assignment solver)."""
-    fresh_xy = outputs.refined_boxes[:M, :2]
-    track_xy, track_label = living_tracks(outputs, state, committed, M)                     # [K, 2], [K]
-    ok = (near(track_xy, fresh_xy, track_label, outputs.labels[:M], radius)
-          & (committed | extend)[:, None] & candidate[None])                                # [K, M]
-    d2 = jnp.where(ok, jnp.sum((track_xy[:, None] - fresh_xy[None]) ** 2, -1), jnp.inf)
-    best_fresh, best_track = jnp.argmin(d2, 1), jnp.argmin(d2, 0)                           # [K], [M]
-    mutual = jnp.any(ok, 1) & (best_track[best_fresh] == jnp.arange(committed.shape[0]))
-    return jnp.where(mutual, best_fresh, -1).astype(jnp.int32)
-
-
 def life_cycle(cfg, state: TrackerState, outputs):
     """Inference life cycle of one frame -> (state, aux). ``state`` is the propagated state the
     outputs were computed from."""
@@ -157,27 +115,17 @@ def life_cycle(cfg, state: TrackerState, outputs):
     commit_low = jnp.zeros_like(keep_low) if t.extension else keep_low & tracking_trk
     committed = (confident & tracking_trk) | commit_low
     source = jnp.where(committed, M + jnp.arange(K), -1)
-    candidate = (scores[:M] > t.record_threshold) & tracking[:M]   # birth: score > 0.4 (PFTRACK.md §5)
-    anchored = jnp.zeros((K,), bool)
-    if t.reanchor > 0:   # a living track takes over its nearest candidate, which is then not born
-        anchor = reanchor_sources(outputs, state, candidate, committed, extend, M, t.reanchor)
-        anchored = anchor >= 0
-        source = jnp.where(anchored, anchor, source)
-        committed, extend, commit_low = committed | anchored, extend & ~anchored, commit_low & ~anchored
-        candidate = candidate.at[jnp.where(anchored, anchor, M)].set(False, mode="drop")
+    candidate = (scores[:M] > t.record_threshold) & tracking[:M]   # birth: score > 0.4 (docs/METHOD.md §5.1)
     # Births into slots that are free after this frame's commits/extensions.
     free = ~(committed | extend)
-    if t.birth_suppression > 0:
-        candidate = candidate & ~suppressed_births(outputs, state, candidate, committed, extend, M, t.birth_suppression)
     birth_src, overflow = allocate_births(candidate, scores[:M], free)
     source = jnp.where(birth_src >= 0, birth_src, source)
     new_state = write_tracks(state, outputs, source, new_track=birth_src >= 0, extend=extend)
     # Without extension the low-score tracks still count misses.
     new_state = new_state.replace(
-        score=jnp.where(extend, state.score, new_state.score) if t.extended_score == "last" else new_state.score,
         misses=jnp.where(commit_low, misses, new_state.misses),
         overflow=state.overflow | overflow)
-    removed = (confident | (keep_low & ~extend)) & ~tracking_trk & ~anchored   # non-tracking class
+    removed = (confident | (keep_low & ~extend)) & ~tracking_trk   # non-tracking class
     aux = dict(births=jnp.sum(birth_src >= 0), deaths=jnp.sum(dies | outside | removed),
                extended=jnp.sum(extend), overflow=overflow)
     return new_state, aux

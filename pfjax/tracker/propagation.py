@@ -1,4 +1,4 @@
-"""Query propagation from frame t-1 to frame t (paper Alg. A/B, PFTRACK.md §4).
+"""Query propagation from frame t-1 to frame t (paper Alg. A/B, docs/METHOD.md §4.2).
 
 In this order, for every slot (dead slots are moved too; nobody reads them):
  1. forecast step: box centre xy += motion[0] (metres), reference point xy += motion[0] / 102.4

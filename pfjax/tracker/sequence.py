@@ -1,4 +1,4 @@
-"""The tracker as (init_fn, step_fn) and three ways to run a scene (PFTRACK.md §4-5):
+"""The tracker as (init_fn, step_fn) and three ways to run a scene (docs/METHOD.md §4-5):
 
 * ``track_sequence``: ``jit`` of one ``lax.scan`` over the scene's frames;
 * ``track_scenes``: ``vmap`` of that scan over S scenes of equal length (stacked frames);
@@ -13,16 +13,12 @@ from __future__ import annotations
 import functools
 
 import jax
-import jax.numpy as jnp
 
-from pfjax.models.pftrack import compiler_options, frame_forward, is_traced
+from pfjax.jit import compiler_options, is_traced
+from pfjax.models.pftrack import frame_forward
 from pfjax.tracker.life_cycle import emit, life_cycle
 from pfjax.tracker.propagation import propagate
 from pfjax.tracker.state import TrackerState, init_state
-
-# Python-side trace counter of ``step`` (tests assert the step is traced once per sequence).
-TRACE_COUNT = {"step": 0}
-
 
 def step(params, cfg, state: TrackerState, frame, rng=None):
     """One frame: propagate -> decode -> past/future reasoning -> life cycle -> outputs.
@@ -30,7 +26,6 @@ def step(params, cfg, state: TrackerState, frame, rng=None):
     ``state`` is in the previous frame's coordinates; the returned state in this frame's.
     Returns ``(state, outputs)``, outputs as ``emit`` (fixed shape [K_out, ...]).
     """
-    TRACE_COUNT["step"] += 1
     rng = jax.random.PRNGKey(0) if rng is None else rng
     state = propagate(cfg, state, frame)
     out, _ = frame_forward(params, cfg, state, frame, train=False,
@@ -77,7 +72,10 @@ def track_scenes(params, cfg, frames, rng=None):
     return _track_scenes(params, cfg, frames, rng)
 
 
-jit_step = jax.jit(step, static_argnums=1, compiler_options=compiler_options())
+@functools.partial(jax.jit, static_argnums=1, compiler_options=compiler_options())
+def jit_step(params, cfg, state, frame, rng=None):
+    """``step`` jitted: what ``track_loop`` dispatches each frame."""
+    return step(params, cfg, state, frame, rng)
 
 
 def track_loop(params, cfg, frames, rng=None, state=None):

@@ -1,4 +1,4 @@
-"""TrackerState: the fixed-capacity tracker state, one pytree (PFTRACK.md §3-5).
+"""TrackerState: the fixed-capacity tracker state, one pytree (docs/METHOD.md §3-5).
 
 K track slots of static capacity; a slot is a track iff ``live``. Empty or dead slots keep
 whatever they held (never read: ``frame_forward`` zeroes them and every attention masks

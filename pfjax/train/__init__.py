@@ -1,5 +1,4 @@
-"""Training (PFTRACK.md §6): stage f1 (single-frame detector) and f3 (3-frame tracker); pfjax's
-optional stage f0 (the image branch alone on the auxiliary 2-D loss, ``step.image_batch_loss``).
+"""Training (docs/METHOD.md §6): stage f1 (single-frame detector) and f3 (3-frame tracker).
 
 Modules, each a plain-JAX piece (Flax stays in pfjax.models):
 
@@ -15,9 +14,9 @@ Modules, each a plain-JAX piece (Flax stays in pfjax.models):
   frames), ``batch_loss`` (vmap over clips), ``make_train_step`` (jit, donated state, data
   parallel over a ``Mesh`` through ``shard_map``), ``make_mesh``, ``local_rows`` (a process's
   rows of the global batch), ``put_batch``, ``put_replicated``.
-* ``optim``      -- ``make_optimizer`` (AdamW, warmup + cosine, clip, backbone lr x0.1; f0 freezes
-  all but ``IMAGE_MODULES``).
-* ``checkpoint`` -- ``Checkpoints`` (orbax, atomic, keep last k), ``load_params`` (--init).
+* ``optim``      -- ``make_optimizer`` (AdamW, warmup + cosine, clip, backbone lr x0.1).
+* ``checkpoint`` -- ``Checkpoints`` (orbax, atomic, keep last k); --init reads through
+  ``pfjax.models.load.load_params``.
 * ``loop``       -- ``train(cfg, workdir=..., ...)``, the loop behind ``pfjax train``.
 * ``cli``        -- ``pfjax train`` (its docstring: the command, the workdir layout, the
   multi-device / multi-host launch).

@@ -1,4 +1,4 @@
-"""MOTR-style query-to-GT assignment over a clip (PFTRACK.md §6), plain JAX.
+"""MOTR-style query-to-GT assignment over a clip (docs/METHOD.md §6.2), plain JAX.
 
 Per frame, with Q = [M fresh detection queries ; K track slots]:
 
@@ -91,7 +91,7 @@ def next_state(cfg, state, outputs, refined_index, gt_ids):
     """-> (TrackerState with the matched queries written, slot_gt [K]); ``overflow`` sticky."""
     from pfjax.tracker import write_tracks
 
-    source, new_track, overflow = track_sources(refined_index, outputs.scores, num_queries=cfg.model.num_fresh,
+    source, new_track, overflow = track_sources(refined_index, outputs.scores, num_queries=cfg.model.num_queries,
                                                 fp_tracks=cfg.train.fp_tracks)
     state = write_tracks(state, outputs, source, new_track=new_track)
     state = state.replace(overflow=state.overflow | overflow, frame_index=state.frame_index + 1)

@@ -21,11 +21,9 @@ import time
 from pathlib import Path
 
 import jax
-import numpy as np
 import orbax.checkpoint as ocp
 
 from pfjax.errors import DatasetError
-from pfjax.models.export import tree_mismatch
 
 
 def _state_items(state):
@@ -87,70 +85,3 @@ class Checkpoints:
 
     def close(self):
         self.manager.close()
-
-
-def _params_dir(path: Path) -> Path:
-    """A workdir, a checkpoints directory or one step directory -> its ``params`` item."""
-    path = Path(path)
-    for root in (path / "checkpoints", path):
-        if root.is_dir():
-            steps = sorted(int(p.name) for p in root.iterdir() if p.is_dir() and p.name.isdigit())
-            if steps:
-                return root / str(steps[-1]) / "params"
-    if (path / "params").is_dir():
-        return path / "params"
-    raise DatasetError("--init: no checkpoint found", file=str(path))
-
-
-def _stored_params(path):
-    """--init source -> (its leaves' shapes by key path, a function reading it as a nested dict).
-    The source is an orbax run (workdir, checkpoints directory or step) or a shipped model
-    directory (``params.msgpack`` + ``config.json``, e.g. ``pfjax/assets/model``)."""
-    from pfjax.models.export import PARAMS_FILE, is_model_dir, param_shapes, read_params_tree
-
-    if is_model_dir(path):
-        raw = read_params_tree(path)
-        return param_shapes(raw), lambda: raw, Path(path) / PARAMS_FILE
-    pdir = _params_dir(Path(path).absolute())   # (orbax reads a relative path as an empty checkpoint)
-    try:
-        meta = ocp.StandardCheckpointer().metadata(pdir)
-        meta = getattr(meta, "item_metadata", meta)
-        meta = getattr(meta, "tree", meta)
-    except Exception as e:  # noqa: BLE001 - orbax raises many types for a non-checkpoint
-        raise DatasetError(f"--init: unreadable checkpoint ({type(e).__name__})", file=str(pdir)) from None
-    shapes = {jax.tree_util.keystr(k): tuple(getattr(v, "shape", ()) or ()) for k, v in
-              jax.tree_util.tree_leaves_with_path(meta)}
-    # read as host NumPy whatever process count / devices wrote it (each process reads it all)
-    target = jax.tree.map(lambda v: np.zeros(v.shape, v.dtype), meta)
-    return shapes, lambda: ocp.StandardCheckpointer().restore(pdir, target), pdir
-
-
-def load_params(path, abstract_params, *, fill=None, log=None):
-    """Params of another run (e.g. the f1 detector for f3, or a shipped model) -> pytree like
-    ``abstract_params``.
-
-    Without ``fill`` the source must hold exactly this tree. With ``fill`` (freshly initialised
-    params of this model, or a function returning them, called only when the trees differ) it may
-    hold a sub- or super-set: arrays both have are read, arrays only this model has come from
-    ``fill`` (e.g. a head the f1 run did not have), arrays only the source has are left out (e.g. a
-    module this variant switches off); ``log`` gets one line saying which.
-    A shape that differs raises DatasetError (one line) either way."""
-    from flax.traverse_util import flatten_dict, unflatten_dict
-
-    from pfjax.models.export import param_shapes
-
-    got, read, where = _stored_params(path)
-    want = param_shapes(abstract_params)
-    what = tree_mismatch(want, got)
-    common = want.keys() & got.keys()
-    if what is not None and (fill is None or any(want[k] != got[k] for k in common) or not common):
-        raise DatasetError(f"--init: checkpoint incompatible with this model config ({what})", file=str(where))
-    stored = flatten_dict(read())
-    base = flatten_dict(abstract_params if what is None else jax.device_get(fill() if callable(fill) else fill))
-    out = {k: np.asarray(stored[k] if k in stored else v, dtype=v.dtype) for k, v in base.items()}
-    if what is not None and log is not None:
-        new, unused = sorted(want.keys() - got.keys()), sorted(got.keys() - want.keys())
-        log(f"pfjax train: --init {where}: {len(common)} arrays read"
-            + (f", {len(new)} freshly initialised (e.g. {new[0]})" if new else "")
-            + (f", {len(unused)} of the checkpoint unused (e.g. {unused[0]})" if unused else ""))
-    return unflatten_dict(out)

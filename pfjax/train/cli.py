@@ -4,10 +4,8 @@ stage f3 (3-frame clips, the tracker), initialised from f1.
     pfjax train --config f1 --dataroot D --version v1.0-trainval --workdir runs/f1
     pfjax train --config f3 --dataroot D --version v1.0-trainval --workdir runs/f3 --init runs/f1
 
-Optional first stage (pfjax, not PF-Track's schedule): ``--config f0`` trains only the image
-branch (backbone + neck + auxiliary 2-D head) on the auxiliary 2-D loss, ~35x the clips/s of
-f1 on a CPU, as a stand-in for the FCOS3D-pretrained backbone the released code starts from;
-then ``pfjax train --config f1 ... --init runs/f0``.
+The shipped model's recipe has its own stages: ``--config shipped_f1``, then ``--config shipped_f3 --init``
+the f1 run.
 
 WORKDIR gets config.json, metrics.jsonl (one JSON object per step: step, loss, each loss
 term, grad_norm, s_per_step, clips_per_s, ...) and checkpoints/<step> (orbax: params,

@@ -1,4 +1,4 @@
-"""Training clips (PFTRACK.md §6): frames [i-L+1, ..., i] of one scene, the first frame
+"""Training clips (docs/METHOD.md §6.1): frames [i-L+1, ..., i] of one scene, the first frame
 repeated at a scene start, clips without any GT skipped; one image augmentation per clip
 (random resize + crop to the model's image size, ``lidar2img`` updated); B clips stacked.
 With ``valid_flag`` (the default, as the released code's ``use_valid_flag=True``) a GT box that

@@ -7,7 +7,6 @@ import math
 import os
 import resource
 import signal
-import sys
 import time
 from pathlib import Path
 
@@ -15,16 +14,6 @@ import jax
 import numpy as np
 
 from pfjax.errors import DatasetError
-
-
-def loader_config(cfg):
-    from pfjax.classes import CAMERAS
-    from pfjax.data import LoaderConfig
-
-    w, h = cfg.model.image_size
-    s = max(cfg.train.resize_range)
-    return LoaderConfig(final_size=(int(round(w * s)), int(round(h * s))), cameras=tuple(CAMERAS[:cfg.model.num_cameras]),
-                        gt_capacity=cfg.train.gt_capacity, future_len=cfg.model.fut_len)
 
 
 def make_sampler(cfg, scenes):
@@ -86,6 +75,7 @@ def train(cfg, *, workdir, dataroot=None, version=None, steps=None, init=None, s
     --num-processes``) every process calls this with the same arguments: each builds only its
     own rows of every global batch, orbax writes each checkpoint once for all, and process 0
     alone writes config.json, metrics.jsonl and the progress messages."""
+    from pfjax.models.load import load_params
     from pfjax.train import checkpoint, optim, step as S
 
     t = cfg.train
@@ -106,11 +96,11 @@ def train(cfg, *, workdir, dataroot=None, version=None, steps=None, init=None, s
     # ---------------------------------------------------------------- data
     t0 = time.perf_counter()
     if scenes is None:
-        from pfjax.data import load_scenes
+        from pfjax.data import load_scenes, loader_config
         if dataroot is None or not Path(dataroot).is_dir():
             raise DatasetError("dataroot does not exist", file=str(dataroot))
         say(f"pfjax train: loading split {t.split} of {dataroot} ({version})")
-        scenes = load_scenes(dataroot, version, t.split, loader_config(cfg), progress=progress and lead)
+        scenes = load_scenes(dataroot, version, t.split, loader_config(cfg, training=True), progress=progress and lead)
     sampler = make_sampler(cfg, scenes)
     if len(sampler) == 0:
         raise DatasetError("no training clip holds any GT box", file=str(dataroot))
@@ -151,7 +141,10 @@ def train(cfg, *, workdir, dataroot=None, version=None, steps=None, init=None, s
         say("pfjax train: initialising the model" + (f" from {init}" if init else ""))
         if init:
             fresh = lambda: jax.jit(lambda r: S.init_train_state(cfg, r, tx).params)(rng)  # noqa: E731
-            params = checkpoint.load_params(init, abstract.params, fill=fresh, log=say)
+            try:
+                params = load_params(init, abstract.params, fill=fresh, log=lambda m: say(f"pfjax train: --init {m}"))
+            except DatasetError as e:
+                raise DatasetError(f"--init: {e}") from None
             state = jax.jit(lambda r, p: S.init_train_state(cfg, r, tx, params=p))(rng, params)
         else:
             state = jax.jit(lambda r: S.init_train_state(cfg, r, tx))(rng)

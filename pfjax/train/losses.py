@@ -1,4 +1,4 @@
-"""Training losses of PFTRACK.md §6: focal classification, weighted L1 on the box code, motion L1.
+"""Training losses of docs/METHOD.md §6.4: focal classification, weighted L1 on the box code, motion L1.
 
 Plain functions of one frame's predictions and that frame's targets (``gt_index [Q]``
 from ``pfjax.train.matching``, -1 = background). Each returns a scalar already weighted

@@ -1,4 +1,4 @@
-"""Set matching of queries to GT boxes (PFTRACK.md §6), scenic-style.
+"""Set matching of queries to GT boxes (docs/METHOD.md §6.3), scenic-style.
 
 Costs are built with keyword-only arguments and return ``[Q, G]`` matrices; padded GT
 columns and invalid query rows are pushed to one finite upper bound, then ``nan_to_num``,
@@ -9,7 +9,7 @@ so the solver always sees finite numbers. Every match is computed under
   on the real sub-matrix only, as the released code's assigner: the default (``TrainConfig.matcher``);
 * ``"hungarian"``: the same optimum from ``optax.assignment.hungarian_algorithm`` (jittable,
   vmappable; the tiny test configs). Its sequential loops took ~0.6 of a 3.3 s f1 step in one
-  profile on 2 CPU cores, but on fresh weights the two are within noise (BENCHMARKS.md "Session 8");
+  profile on 2 CPU cores, but on fresh weights the two are within noise (BENCHMARKS.md "Training step time");
 * ``"greedy"``: lowest cost first, one pass (cheap, not optimal; for ablations/debug).
 
 A match is returned as ``gt_index [Q] int32``: the GT column matched to each query, or
@@ -24,7 +24,7 @@ import optax
 
 NO_MATCH = -1
 
-# PFTRACK.md §6: focal cost 2.0 + L1 cost 0.25 on the first 8 box dims.
+# docs/METHOD.md §6.3: focal cost 2.0 + L1 cost 0.25 on the first 8 box dims.
 CLS_COST_WEIGHT = 2.0
 L1_COST_WEIGHT = 0.25
 COST_BOX_DIMS = 8

@@ -1,6 +1,5 @@
-"""Optimiser of PFTRACK.md §6: AdamW (lr 2e-4, wd 0.01), 500-step linear warmup + cosine,
-global-norm clip 35, backbone lr x0.1 — all optax. Stage f0 (pfjax's monocular pretraining)
-updates only the image branch (``IMAGE_MODULES``).
+"""Optimiser of docs/METHOD.md §6.6: AdamW (lr 2e-4, wd 0.01), 500-step linear warmup + cosine,
+global-norm clip 35, backbone lr x0.1 — all optax.
 
 ``make_optimizer(tcfg, total_steps)`` -> ``optax.GradientTransformation``. Parameters whose
 path contains ``backbone`` (the image backbone + neck) get ``backbone_lr_mult`` of the
@@ -19,31 +18,21 @@ def schedule(*, lr: float, warmup_steps: int, total_steps: int, final_ratio: flo
         decay_steps=max(total_steps, warmup_steps + 1), end_value=lr * final_ratio)
 
 
-IMAGE_MODULES = ("backbone", "input_proj", "aux_2d_head")   # what stage f0 trains; the rest stays as it is
-
-
-def param_labels(params, backbone_key: str = "backbone", only=None):
-    """Pytree of 'backbone' | 'rest' labels, by whether a path names the backbone; with ``only``
-    (top-level module names) every other parameter is 'frozen'."""
+def param_labels(params, backbone_key: str = "backbone"):
+    """Pytree of 'backbone' | 'rest' labels, by whether a path names the backbone."""
     def label(path, _):
         names = [str(getattr(k, "key", getattr(k, "name", getattr(k, "idx", k)))) for k in path]
-        if only is not None and names[0] not in only:
-            return "frozen"
         return "backbone" if any(backbone_key in n for n in names) else "rest"
     return jax.tree_util.tree_map_with_path(label, params)
 
 
 def make_optimizer(tcfg, total_steps: int):
-    """tcfg: the config's ``train`` section (lr, weight_decay, backbone_lr_mult, warmup_steps, grad_clip,
-    stage: f0 updates only IMAGE_MODULES, no weight decay reaches the others)."""
+    """tcfg: the config's ``train`` section (lr, weight_decay, backbone_lr_mult, warmup_steps, grad_clip)."""
     def adamw(mult):
         return optax.adamw(schedule(lr=tcfg.lr * mult, warmup_steps=tcfg.warmup_steps,
                                     total_steps=total_steps), weight_decay=tcfg.weight_decay)
     transforms = {"backbone": adamw(tcfg.backbone_lr_mult), "rest": adamw(1.0)}
-    only = None
-    if tcfg.stage == "f0":   # (f1 / f3 keep the optimiser-state layout of their older checkpoints)
-        transforms, only = dict(transforms, frozen=optax.set_to_zero()), IMAGE_MODULES
     return optax.chain(
         optax.clip_by_global_norm(tcfg.grad_clip),
-        optax.multi_transform(transforms, lambda params: param_labels(params, only=only)),
+        optax.multi_transform(transforms, param_labels),
     )

@@ -1,4 +1,4 @@
-"""The training step (PFTRACK.md §6): a ``lax.scan`` over a clip's frames with the training
+"""The training step (docs/METHOD.md §6): a ``lax.scan`` over a clip's frames with the training
 track state, ``vmap`` over the B clips of a batch, AdamW update, jitted with donated state.
 
     state = init_train_state(cfg, rng, tx)
@@ -8,8 +8,7 @@ track state, ``vmap`` over the B clips of a batch, AdamW update, jitted with don
 Per frame the loss is: every decoder layer focal + L1 (per-layer matching of fresh queries,
 tracks keep their GT), the same on the refined outputs (last layer's assignment), and the
 motion L1 on GT per-step displacements (+ the auxiliary 2-D term of pfjax.train.aux2d when
-``model.aux_2d``, + the position-embedding alignment of pfjax.train.pe_align when
-``train.pe_align_weight > 0``). Frames are summed, clips averaged. Gradients flow
+``model.aux_2d``). Frames are summed, clips averaged. Gradients flow
 across frames through the track features and reference points; the query queue and the
 motion used for propagation are detached.
 """
@@ -20,9 +19,10 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from pfjax import models
 from pfjax.train import assignment, losses
 
-LOSS_TERMS = ("layers_cls", "layers_l1", "refined_cls", "refined_l1", "motion", "aux_2d", "pe_align")
+LOSS_TERMS = ("layers_cls", "layers_l1", "refined_cls", "refined_l1", "motion", "aux_2d")
 
 
 @struct.dataclass
@@ -33,17 +33,10 @@ class TrainState:
     rng: jax.Array           # [2] uint32 base key (raw key data); step k uses fold_in(rng, k)
 
 
-def _model():
-    """The model package (``init``, ``frame_forward``); tests may pass another ``model``."""
-    import pfjax.models
-    return pfjax.models
-
-
-def init_train_state(cfg, rng, tx, *, params=None, model=None) -> TrainState:
-    model = model or _model()
+def init_train_state(cfg, rng, tx, *, params=None) -> TrainState:
     init_rng, base = jax.random.split(rng)
     if params is None:
-        params = model.init(init_rng, cfg)
+        params = models.init(init_rng, cfg)
     return TrainState(step=jnp.zeros((), jnp.int32), params=params, opt_state=tx.init(params),
                       rng=jax.random.key_data(base))
 
@@ -65,7 +58,7 @@ def frame_loss(outputs, live, slot_gt, targets, cfg, lidar2img=None):
     """One frame -> (dict of loss terms, refined_index [Q], num_pos). ``lidar2img`` [N, 4, 4] is
     needed only for the auxiliary 2-D term (``model.aux_2d``)."""
     t = cfg.train
-    m = cfg.model.num_fresh
+    m = cfg.model.num_queries
     layer_index, refined_index = assignment.assign(outputs, live, slot_gt, targets, num_queries=m,
                                                    strategy=t.matcher, cls_weight=t.cls_weight,
                                                    l1_weight=t.l1_weight)
@@ -87,20 +80,7 @@ def frame_loss(outputs, live, slot_gt, targets, cfg, lidar2img=None):
     return terms, refined_index, refined["num_pos"]
 
 
-def jitter_track_refs(cfg, state, rng):
-    """``train.track_ref_noise`` = sigma: N(0, sigma^2) metres on the xy of every live slot's
-    reference point and box centre (after propagation, before the frame's forward pass)."""
-    from pfjax.models.heads import xy_span
-    from pfjax.models.pftrack import fast_key
-
-    span = xy_span(cfg.model.pc_range)                                                    # [2] m
-    noise = cfg.train.track_ref_noise * jax.random.normal(fast_key(rng), state.ref[:, :2].shape)   # [K, 2] m
-    noise = jnp.where(state.live[:, None], noise, 0.0)
-    ref = state.ref.at[:, :2].set(jnp.clip(state.ref[:, :2] + noise / span, 0.0, 1.0))
-    return state.replace(ref=ref, box=state.box.at[:, :2].add((ref[:, :2] - state.ref[:, :2]) * span))
-
-
-def clip_loss(params, cfg, clip, rng, *, model=None):
+def clip_loss(params, cfg, clip, rng):
     """One clip ({"frames": [L, ...], "targets": [L, ...]}) -> (loss, aux).
 
     The carry is the tracker's ``TrackerState`` (training mode: only matched queries are
@@ -108,22 +88,15 @@ def clip_loss(params, cfg, clip, rng, *, model=None):
     assignment + losses -> write the matched queries."""
     from pfjax.tracker import init_state, propagate
 
-    model = model or _model()
     num_frames = clip["frames"]["images"].shape[0]
 
     def body(carry, xs):
         state, slot_gt = carry
         t, frame, targets = xs
         state = propagate(cfg, state, frame)
-        if cfg.train.track_ref_noise > 0:
-            state = jitter_track_refs(cfg, state, jax.random.fold_in(rng, num_frames + t))
-        outputs, _ = model.frame_forward(params, cfg, state, frame, train=True,
+        outputs, _ = models.frame_forward(params, cfg, state, frame, train=True,
                                          rng=jax.random.fold_in(rng, t))
         terms, refined_index, num_pos = frame_loss(outputs, state.live, slot_gt, targets, cfg, frame["lidar2img"])
-        terms["pe_align"] = jnp.zeros((), jnp.float32)
-        if cfg.train.pe_align_weight > 0:
-            from pfjax.train.pe_align import pe_alignment_loss
-            terms["pe_align"] = cfg.train.pe_align_weight * pe_alignment_loss(params, cfg, frame["lidar2img"])
         num_tracks = state.live.sum()
         state, slot_gt = assignment.next_state(cfg, state, outputs, refined_index, targets["gt_ids"])
         # Centre error of every matched refined box (metrics; the learning test's criterion).
@@ -163,12 +136,12 @@ def _finish(stats, axis_name=None):
     return out
 
 
-def _batch_stats(params, cfg, batch, rng, *, model=None, offset=0):
+def _batch_stats(params, cfg, batch, rng, *, offset=0):
     """-> (mean loss, statistics) of the clips of ``batch``; clip b uses fold_in(rng, offset + b)
     (``offset``: the global index of the first row, under ``shard_map``)."""
     b = batch["frames"]["images"].shape[0]
     rngs = jax.vmap(lambda i: jax.random.fold_in(rng, offset + i))(jnp.arange(b))
-    loss, aux = jax.vmap(lambda c, r: clip_loss(params, cfg, c, r, model=model))(batch, rngs)
+    loss, aux = jax.vmap(lambda c, r: clip_loss(params, cfg, c, r))(batch, rngs)
     stats = {k: aux[k].mean() for k in LOSS_TERMS}
     stats.update(num_pos=aux["num_pos"].sum(), num_tracks=aux["num_tracks"].sum(),
                  centre_err_sum=aux["centre_err_sum"].sum(), centre_err_max=aux["centre_err_max"].max(),
@@ -176,37 +149,13 @@ def _batch_stats(params, cfg, batch, rng, *, model=None, offset=0):
     return loss.mean(), stats
 
 
-def batch_loss(params, cfg, batch, rng, *, model=None):
+def batch_loss(params, cfg, batch, rng):
     """Mean over the B clips of a batch ([B, L, ...]); clip b uses fold_in(rng, b)."""
-    loss, stats = _batch_stats(params, cfg, batch, rng, model=model)
+    loss, stats = _batch_stats(params, cfg, batch, rng)
     return loss, _finish(stats)
 
 
-def _image_stats(params, cfg, batch, rng, *, model=None, offset=0):
-    model = model or _model()
-    frames = jax.tree.map(lambda x: x[:, 0], batch["frames"])       # [B, N, ...]
-    targets = jax.tree.map(lambda x: x[:, 0], batch["targets"])
-    b, n = frames["images"].shape[:2]
-    logits = model.image_forward(params, cfg, frames["images"].reshape((b * n,) + frames["images"].shape[2:]))
-    logits = logits.reshape((b, n) + logits.shape[1:])              # [B, N, h, w, 10 + 1]
-    loss = jax.vmap(lambda lg, l2i, tg: aux_2d_term(lg, tg, l2i, cfg))(logits, frames["lidar2img"], targets).mean()
-    zero, izero = jnp.zeros((), jnp.float32), jnp.zeros((), jnp.int32)
-    stats = {k: zero for k in LOSS_TERMS}
-    stats.update(aux_2d=loss, num_pos=izero, num_tracks=izero, centre_err_sum=zero, centre_err_max=zero,
-                 overflow=izero)
-    return loss, stats
-
-
-def image_batch_loss(params, cfg, batch, rng, *, model=None):
-    """Stage f0, monocular pretraining of the image branch (the released code starts from a
-    backbone pretrained for monocular 3-D detection, FCOS3D; none exists here): the auxiliary 2-D
-    loss of pfjax.train.aux2d on the first frame of each clip, nothing else. Mean over the B clips;
-    the other loss terms are reported as 0."""
-    loss, stats = _image_stats(params, cfg, batch, rng, model=model)
-    return loss, _finish(stats)
-
-
-def train_step(state: TrainState, batch, *, cfg, tx, model=None, mesh=None):
+def train_step(state: TrainState, batch, *, cfg, tx, mesh=None):
     """One optimiser step on the global batch. With ``mesh`` (1-D, axis "data") the loss and
     its gradient run under ``shard_map``: each device computes its own clips with no
     communication (the matchers' data-dependent loops stay on their device), then the loss,
@@ -215,17 +164,16 @@ def train_step(state: TrainState, batch, *, cfg, tx, model=None, mesh=None):
     import optax
 
     rng = jax.random.fold_in(jax.random.wrap_key_data(state.rng), state.step)
-    stats_fn = _image_stats if cfg.train.stage == "f0" else _batch_stats
-    grad_fn = jax.value_and_grad(stats_fn, has_aux=True)
+    grad_fn = jax.value_and_grad(_batch_stats, has_aux=True)
     if mesh is None or mesh.size == 1:   # (one device: the same step without shard_map, cheaper to compile)
-        (loss, stats), grads = grad_fn(state.params, cfg, batch, rng, model=model)
+        (loss, stats), grads = grad_fn(state.params, cfg, batch, rng)
         aux = _finish(stats)
     else:
         from jax.sharding import PartitionSpec as P
 
         def local(params, shard, key):
             offset = jax.lax.axis_index("data") * shard["frames"]["images"].shape[0]
-            (loss, stats), grads = grad_fn(params, cfg, shard, key, model=model, offset=offset)
+            (loss, stats), grads = grad_fn(params, cfg, shard, key, offset=offset)
             return jax.lax.pmean(loss, "data"), _finish(stats, "data"), jax.lax.pmean(grads, "data")
         # (check_vma=False: optax's Hungarian starts its loops from fresh, unvarying carries)
         loss, aux, grads = jax.shard_map(local, mesh=mesh, in_specs=(P(), P("data"), P()), out_specs=P(),
@@ -253,13 +201,13 @@ def shardings(mesh):
     return NamedSharding(mesh, P()), NamedSharding(mesh, P("data"))
 
 
-def make_train_step(cfg, tx, *, mesh=None, model=None, donate: bool = True):
+def make_train_step(cfg, tx, *, mesh=None, donate: bool = True):
     """-> jitted ``step(state, batch) -> (state, metrics)``; with ``mesh``, the batch's leading
     axis is sharded over mesh axis "data" and the state replicated."""
     import functools
-    from pfjax.models.pftrack import compiler_options
+    from pfjax.jit import compiler_options
 
-    fn = functools.partial(train_step, cfg=cfg, tx=tx, model=model, mesh=mesh)
+    fn = functools.partial(train_step, cfg=cfg, tx=tx, mesh=mesh)
     kw = dict(donate_argnums=(0,) if donate else (), compiler_options=compiler_options())   # test suite: -O0
     if mesh is not None:
         rep, data = shardings(mesh)

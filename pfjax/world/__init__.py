@@ -1,4 +1,4 @@
-"""The synthetic nuScenes-format world (../shared/WORLD.md): generator, scenes, renderer.
+"""The synthetic nuScenes-format world (a scene: scenario.py; the files: generate.py): generator, scenes, renderer.
 
     pfjax.world.generate(out, scenes=4, val_scenes=2, samples=40, seed=0)   # write a dataset
     pfjax.world.render_ids(dataroot, scene_name, frame, "CAM_FRONT")       # image + instance ids
