@@ -121,6 +121,22 @@ def test_straight_line_keeps_one_id(name):
         assert mover["vel"][0] == pytest.approx(10.0, abs=0.5)
 
 
+@pytest.mark.parametrize("gap, same_id", [(1, True), (2, True), (3, False)])
+def test_greedy_max_age_counts_as_centerpoints(gap, same_id):
+    """CenterPoint's pub_tracker: age 1 when matched, +1 per missed frame, kept while age < max_age; so at
+    max_age 3 a track survives 2 missed frames, and the moving car keeps its id across a gap of 2 frames
+    (carried by the offset stored at its last detection), not of 3."""
+    from pfjax.baselines.greedy import GreedyTracker
+
+    trk = GreedyTracker(max_age=3)
+    first = trk.step(line_frame(0), 0.0)
+    for k in range(1, gap + 1):   # the cars are not detected: nothing is output, the tracks are carried
+        assert trk.step(frame_dets([]), 0.5 * k) == []
+    again = trk.step(line_frame(gap + 1), 0.5 * (gap + 1))
+    ids = [sorted(o["id"] for o in out) for out in (first, again)]
+    assert (ids[0] == ids[1]) == same_id
+
+
 def test_two_stage_low_score_extends_but_never_starts():
     st = SimpleTracker(score_threshold=0.5, low_threshold=0.1, max_age=1)
     assert st.step(line_frame(0, score=0.3), 0.0) == [] and st.tracks == []
@@ -149,7 +165,8 @@ def gt_detections(tables, split, noise=0.0, drop=0.0, fp=0, seed=0):
         boxes = []
         for a in tables.anns[tok]:
             name = category_to_tracking_name(a["category_name"])
-            if name is None or rng.random() < drop:
+            # (the devkit drops GT boxes no LiDAR or radar point hits: a detection of one is a false positive)
+            if name is None or a["num_lidar_pts"] + a["num_radar_pts"] == 0 or rng.random() < drop:
                 continue
             v = np.asarray(tables.box_velocity(a))
             v = v if np.all(np.isfinite(v)) else np.zeros(2)
@@ -191,7 +208,7 @@ def test_trackers_on_tiny_world(world, name, capsys):
         with capsys.disabled():
             print(f"\n[baselines] {name} {cfg or 'perfect'}: AMOTA {s['amota']:.3f} IDS {s['ids']:.0f} "
                   f"recall {s['recall']:.3f}")
-    assert amotas[0] > 0.8
+    assert amotas[0] > 0.99   # perfect detections of what the devkit scores
     assert 0.5 < amotas[1] <= amotas[0] + 0.02
 
 

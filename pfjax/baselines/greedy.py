@@ -4,8 +4,12 @@ Each detection is moved back in time by its own velocity (``centre - velocity * 
 matched greedily (detections in descending score order, each to its closest free track of the
 same class) when within the class's ``CLS_VELOCITY_ERROR`` distance (CenterPoint's
 ``NUSCENE_CLS_VELOCITY_ERROR``). A matched track takes the detection's box, velocity and score;
-an unmatched track is carried forward by its last velocity for up to ``max_age`` frames and
-is not output while carried; unmatched detections start new tracks (output at once).
+unmatched detections start new tracks (output at once). An unmatched track is carried forward,
+not output, and moved each frame by the offset stored at its last detection (velocity x that
+frame's time step, CenterPoint's ``tracking`` field; at the 2 Hz keyframe rate the same as velocity
+x the current step). ``max_age`` means what CenterPoint's means: a track has age 1 on the frame it
+is matched and +1 per missed frame, and is kept while its age is below ``max_age``, so it survives
+``max_age - 1`` missed frames (max_age 3: two).
 """
 from __future__ import annotations
 
@@ -59,19 +63,20 @@ class GreedyTracker:
         new_tracks = []
         for i in range(n):
             if i in det_to_trk:
-                tid, age = self.tracks[det_to_trk[i]]["id"], self.tracks[det_to_trk[i]]["age"]
+                tid = self.tracks[det_to_trk[i]]["id"]
             else:
-                tid, age = self.next_id, 1
+                tid = self.next_id
                 self.next_id += 1
             new_tracks.append({"id": tid, "box": box[i].copy(), "vel": vel[i].copy(), "score": float(score[i]),
-                               "name": name[i], "ct": box[i, :2].copy(), "age": age, "active": True, "misses": 0})
+                               "name": name[i], "ct": box[i, :2].copy(), "offset": vel[i] * dt, "age": 1,
+                               "active": True})
         out = [dict(trk) for trk in new_tracks]
         used = set(det_to_trk.values())
         for j, trk in enumerate(self.tracks):
-            if j in used or trk["misses"] >= self.max_age:
+            if j in used or trk["age"] >= self.max_age:
                 continue
-            trk = dict(trk, misses=trk["misses"] + 1, active=False)
-            trk["ct"] = trk["ct"] + trk["vel"] * dt
+            trk = dict(trk, age=trk["age"] + 1, active=False)
+            trk["ct"] = trk["ct"] + trk["offset"]
             trk["box"] = trk["box"].copy()
             trk["box"][:2] = trk["ct"]
             new_tracks.append(trk)

@@ -23,6 +23,17 @@ OFFICIAL_SPLITS_FILE = Path(__file__).resolve().parent.parent / "world" / "nusce
 OFFICIAL_NAMES = ("train", "val", "test", "mini_train", "mini_val")
 
 
+def add_dataset_arguments(parser, *, split: str | None = "val", split_help: str | None = None):
+    """--dataroot, --version and (unless ``split`` is None) --split, the way every pfjax command takes them."""
+    parser.add_argument("--dataroot", required=True,
+                        help="nuScenes-format data root (the folder holding VERSION/ and samples/)")
+    parser.add_argument("--version", default="v1.0-trainval", help="table folder under DATAROOT (default v1.0-trainval)")
+    if split is not None:
+        parser.add_argument("--split", default=split, help=split_help or (
+            f"official split ({', '.join(OFFICIAL_NAMES)}), a key of DATAROOT/VERSION/splits.json or "
+            f"DATAROOT/splits.json, or all (default {split})"))
+
+
 def splits_files(dataroot, version: str) -> list[Path]:
     """The custom splits files looked at, first to last (present or not)."""
     root = Path(dataroot)

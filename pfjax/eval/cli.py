@@ -15,11 +15,9 @@ from __future__ import annotations
 
 
 def add_arguments(parser):
-    parser.add_argument("--dataroot", required=True, help="nuScenes-format dataset root")
-    parser.add_argument("--version", default="v1.0-trainval", help="table folder, e.g. v1.0-trainval")
-    parser.add_argument("--split", default="val",
-                        help="official split (train, val, test, mini_train, mini_val) or a key of "
-                             "DATAROOT/VERSION/splits.json or DATAROOT/splits.json (default val)")
+    from pfjax.data.splits import add_dataset_arguments
+
+    add_dataset_arguments(parser)
     parser.add_argument("--results", required=True, help="results JSON ({'meta': ..., 'results': {token: [box]}})")
     parser.add_argument("--task", choices=("auto", "tracking", "detection"), default="auto",
                         help="which metrics; auto (default) reads it from the boxes' fields "

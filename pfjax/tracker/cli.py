@@ -29,11 +29,9 @@ import time
 
 
 def add_arguments(p):
-    p.add_argument("--dataroot", required=True, help="nuScenes-format data root (the folder holding VERSION/ and samples/)")
-    p.add_argument("--version", default="v1.0-trainval", help="table folder under DATAROOT (default v1.0-trainval)")
-    p.add_argument("--split", default="val",
-                   help="official split (train, val, test, mini_train, mini_val), a key of DATAROOT/VERSION/splits.json "
-                        "or DATAROOT/splits.json, or all (default val)")
+    from pfjax.data.splits import add_dataset_arguments
+
+    add_dataset_arguments(p)
     p.add_argument("--out", required=True, help="results JSON to write")
     p.add_argument("--checkpoint", default=None,
                    help="shipped-format model folder or training workdir / checkpoint (default: the shipped model)")

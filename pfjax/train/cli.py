@@ -53,9 +53,10 @@ import sys
 
 
 def add_arguments(parser):
+    from pfjax.data.splits import add_dataset_arguments
+
     parser.add_argument("--config", required=True, help="config name, e.g. f1, f3, tiny_f3 (optionally NAME:field=value,...)")
-    parser.add_argument("--dataroot", required=True, help="nuScenes-format dataset root")
-    parser.add_argument("--version", default="v1.0-trainval", help="table version directory (default v1.0-trainval)")
+    add_dataset_arguments(parser, split=None)   # (the split is the config's train.split)
     parser.add_argument("--workdir", required=True, help="run directory: config.json, metrics.jsonl, checkpoints/")
     parser.add_argument("--steps", type=int, default=None, help="stop at this global step (default: config's total_steps)")
     parser.add_argument("--init", default=None, help="initialise params from this checkpoint (a workdir, its checkpoints/ or a step dir) or a shipped model dir (params.msgpack + config.json, e.g. pfjax/assets/model)")

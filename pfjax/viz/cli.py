@@ -15,12 +15,12 @@ from __future__ import annotations
 
 
 def add_arguments(parser):
-    parser.add_argument("--dataroot", required=True, help="nuScenes-format dataset root")
-    parser.add_argument("--version", default="v1.0-trainval", help="table folder, e.g. v1.0-trainval")
+    from pfjax.data.splits import add_dataset_arguments
+
+    add_dataset_arguments(parser, split="all", split_help="look the scene up in this split only (default: all scenes)")
     parser.add_argument("--results", required=True, help="results JSON (tracking or detection, global frame)")
     parser.add_argument("--scene", required=True, help="scene name, e.g. scene-0103")
     parser.add_argument("--out", required=True, help="output folder for SCENE.mp4 and SCENE.png")
-    parser.add_argument("--split", default="all", help="look the scene up in this split only (default: all scenes)")
     parser.add_argument("--fps", type=float, default=2.0, help="video frames per second (default 2, the keyframe rate)")
     parser.add_argument("--max-frames", type=int, default=None, help="draw only the first N keyframes")
     parser.add_argument("--tile-width", type=int, default=480, help="width of each camera tile in pixels (default 480)")
