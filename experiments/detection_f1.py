@@ -6,8 +6,8 @@ score distribution, on a split of a nuScenes-format world.
 Every frame is decoded from an empty tracker state (``pfjax.tracker.detect_sequence``), exported
 with ``pfjax.eval.export.detection_submission`` and scored by ``pfjax.eval.detection``.
 
-Result (2026-12-14, 2-vCPU Xeon CPU box, alone, 1.5 min wall), the f1 detector as trained in
-experiments/first_results.sh (leg 6, f1_ps3 step 3000):
+Result (2026-12-14, 2-vCPU Xeon CPU box, alone, 1.5 min wall), the f1 detector f1_ps3 step 3000
+(docs/RESEARCH_LOG.md):
 
     python experiments/detection_f1.py --checkpoint runs/f1_ps3/checkpoints/3000 --dataroot worlds/val_s2 --split val
 

@@ -1,23 +1,12 @@
-"""Helpers every pfjax jit shares: compile options, a cheap PRNG key, "are we inside a trace?"."""
-from __future__ import annotations
+"""What pfjax's jitted functions share: a PRNG key that is cheap to compile.
 
-import os
+(Compile options are not set per jit: the test suite sets ``XLA_FLAGS=--xla_backend_optimization_level=0``
+for its process, which compiles ~2x faster at test shapes; real runs keep XLA's default.)
+"""
+from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
-
-
-def compiler_options():
-    """XLA compile options for pfjax's own jits: ``PFJAX_XLA_OPT_LEVEL=0`` (set by the test
-    suite) compiles ~2x faster and runs ~2x slower; unset = XLA's default."""
-    level = os.environ.get("PFJAX_XLA_OPT_LEVEL")
-    return None if level in (None, "") else {"xla_backend_optimization_level": int(level)}
-
-
-def is_traced(*trees) -> bool:
-    """True when any leaf is a tracer (we are inside jit / vmap / eval_shape), where a nested jit may not
-    set compile options: callers then run their body directly."""
-    return any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(trees))
 
 
 def fast_key(rng):

@@ -2,6 +2,20 @@
 import os
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+# Test shapes are tiny, so compile time dominates; XLA's backend optimisation level 0 compiles ~2x
+# faster. Set for this process and the commands the tests start (before JAX is imported); real runs
+# keep XLA's default. XLA_FLAGS= (empty) in the environment turns it off.
+os.environ.setdefault("XLA_FLAGS", "--xla_backend_optimization_level=0")
+# One persistent compilation cache for this run and every command the tests start, so a program
+# compiled once (the tiny configs' steps, scans, inits) is read back by the next process instead.
+if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
+    import atexit
+    import shutil
+    import tempfile
+
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="pfjax-test-jax-cache-")
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
+    atexit.register(shutil.rmtree, os.environ["JAX_COMPILATION_CACHE_DIR"], ignore_errors=True)
 
 
 import pytest  # noqa: E402
@@ -19,10 +33,3 @@ def tiny_world(tmp_path_factory):
     root = tmp_path_factory.mktemp("tiny_world")
     generate(root, scenes=2, val_scenes=2, samples=10, seed=0, resolution=(200, 112), progress=False)
     return root, "v1.0-trainval"
-
-
-# (models/tracker) pfjax's own jits (models.init, tracker step/scan/vmap) compile ~2x faster at
-# XLA backend optimisation level 0 and test shapes are tiny, so compile time dominates those
-# tests. Scoped to pfjax.models/pfjax.tracker jits (per-jit compiler_options), not XLA_FLAGS,
-# so other packages' jits keep XLA's default. PFJAX_XLA_OPT_LEVEL= (empty) disables it.
-os.environ.setdefault("PFJAX_XLA_OPT_LEVEL", "0")

@@ -87,9 +87,7 @@ def _lively(cfg, fraction, gain=8.0):
 
 @functools.lru_cache(maxsize=None)
 def jitted_forward(cfg):
-    from pfjax.jit import compiler_options
-    return jax.jit(lambda p, s, f: models.frame_forward(p, cfg, s, f, train=False),
-                   compiler_options=compiler_options())
+    return jax.jit(lambda p, s, f: models.frame_forward(p, cfg, s, f, train=False))
 
 
 @functools.lru_cache(maxsize=None)

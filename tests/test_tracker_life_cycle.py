@@ -40,12 +40,7 @@ def make_outputs(cfg=CFG, dets=(), tracks=(), base_p=0.05):
                        queue_mask=jnp.ones_like(out.queue_mask))
 
 
-from pfjax.jit import compiler_options  # noqa: E402
-
-FAST = compiler_options()
-
-
-@functools.partial(jax.jit, static_argnums=0, compiler_options=FAST)
+@functools.partial(jax.jit, static_argnums=0)
 def _run_frame(cfg, state, out, frame):
     state = tracker.propagate(cfg, state, frame)
     state, aux = tracker.life_cycle(cfg, state, out)
@@ -56,7 +51,7 @@ def run_frame(cfg, state, out, frame=IDENTITY):
     return _run_frame(cfg, state, out, frame)
 
 
-propagate = jax.jit(tracker.propagate, static_argnums=0, compiler_options=FAST)
+propagate = jax.jit(tracker.propagate, static_argnums=0)
 
 
 def valid_rows(outputs):
@@ -64,7 +59,7 @@ def valid_rows(outputs):
     return {k: np.asarray(x)[v] for k, x in outputs.items()}
 
 
-emit = jax.jit(tracker.emit, static_argnums=0, compiler_options=FAST)
+emit = jax.jit(tracker.emit, static_argnums=0)
 
 
 def test_track_extension_keeps_id_moves_along_forecast_then_dies():
@@ -217,7 +212,7 @@ def test_write_tracks_training_interface_and_gradients():
         s = tracker.propagate(cfg, s, IDENTITY)
         return jnp.sum(s.feat[4]) + jnp.sum(s.ref[4]) + jnp.sum(s.motion)
 
-    gf, gm = jax.jit(jax.grad(loss, argnums=(0, 1)), compiler_options=FAST)(out.features, out.motion)
+    gf, gm = jax.jit(jax.grad(loss, argnums=(0, 1)))(out.features, out.motion)
     assert float(jnp.abs(gf[2]).sum()) > 0 and float(jnp.abs(gm).sum()) == 0
     s = tracker.write_tracks(state, out, source, new_track=source >= 0)
     assert np.asarray(s.ids).tolist() == [-1] * 4 + [0] + [-1] * (K - 5) and int(s.next_id) == 1

@@ -23,9 +23,7 @@ N = 8
 
 @pytest.fixture(scope="module")
 def env(tmp_path_factory):
-    cache = tmp_path_factory.mktemp("jax_cache")
-    e = dict(os.environ, JAX_PLATFORMS="cpu", JAX_COMPILATION_CACHE_DIR=str(cache),
-             JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0.5", PYTHONUNBUFFERED="1",
+    e = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONUNBUFFERED="1",   # (the run's compilation cache: conftest.py)
              PYTHONPATH=str(TESTS))
     e.pop("PFJAX_TEST_SIGKILL_IN_SAVE", None)
     return e
@@ -133,7 +131,6 @@ import train_synthetic as syn
 from pfjax.configs import get_config
 from pfjax.train import loop, step as S
 assert jax.device_count() == 4, jax.devices()
-S._model()
 
 def check(name):
     cfg = get_config(name)
@@ -156,8 +153,8 @@ def check(name):
         np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5 * max(1.0, float(m1["grad_norm"])))
     print("OK", name, float(m1["loss"]), float(m4["loss"]))
 
-check("tiny_f1")                              # optax's jitted Hungarian (the clip scan, length 1)
-check("tiny_f1:matcher='hungarian_host'")     # scipy through pure_callback, on sharded inputs
+check("tiny_f1:matcher='hungarian_host'")     # scipy through pure_callback, on sharded inputs (optax's jitted
+                                              # Hungarian and the greedy matcher: tests/test_train_multiprocess.py)
 """
 
 
@@ -168,7 +165,7 @@ def test_four_device_step_equals_one_device(env, tmp_path):
     change is the gradient itself (Adam's first step, g/|g|, would amplify float noise)."""
     env4 = dict(env, XLA_FLAGS=(env.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=4").strip())
     p = subprocess.run([sys.executable, "-c", SHARDED], env=env4, capture_output=True, text=True, timeout=600)
-    assert p.returncode == 0 and p.stdout.count("OK") == 2, p.stderr[-3000:]
+    assert p.returncode == 0 and p.stdout.count("OK") == 1, p.stderr[-3000:]
 
 
 @pytest.fixture(scope="module")

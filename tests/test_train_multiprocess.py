@@ -53,13 +53,12 @@ def _free_port() -> int:
 
 @pytest.fixture(scope="module")
 def env(tmp_path_factory):
-    cache = tmp_path_factory.mktemp("jax_cache_mp")
-    e = dict(os.environ, JAX_PLATFORMS="cpu", JAX_COMPILATION_CACHE_DIR=str(cache),
-             JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0.5", PYTHONUNBUFFERED="1", PYTHONPATH=str(TESTS))
+    e = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONUNBUFFERED="1", PYTHONPATH=str(TESTS))   # (cache: conftest.py)
     for k in list(e):
         if k.startswith(("SLURM_", "JAX_COORDINATOR", "JAX_NUM_PROCESSES", "JAX_PROCESS_ID", "PFJAX_TEST_",
-                         "PFJAX_DISTRIBUTED", "PFJAX_PEER_TIMEOUT")) or k == "XLA_FLAGS":
+                         "PFJAX_DISTRIBUTED", "PFJAX_PEER_TIMEOUT")):
             del e[k]
+    e["XLA_FLAGS"] = "--xla_backend_optimization_level=0"   # (no device count from outside: JAX_NUM_CPU_DEVICES sets it)
     return e
 
 

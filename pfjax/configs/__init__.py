@@ -229,8 +229,10 @@ def tiny_f3() -> Config:
 
 
 def paper_s_f1() -> Config:
-    """PF-Track-S detector stage (8 GPUs x 1 clip in the paper; here B=8 global), GridMask 0.7."""
-    return _stage(paper_s, "f1", batch_size=8, total_steps=24 * 3500, resize_range=(1.0, 1.15),
+    """PF-Track-S detector stage (8 GPUs x 1 clip in the paper; here B=8 global), GridMask 0.7; 12 epochs of
+    nuScenes train (28,130 keyframes: ~3,500 steps at B=8), the small-resolution recipe (docs/METHOD.md §6.8;
+    24 epochs is the full-resolution one)."""
+    return _stage(paper_s, "f1", batch_size=8, total_steps=12 * 3500, resize_range=(1.0, 1.15),
                   gridmask_prob=0.7, gt_capacity=128, checkpoint_every=1000)
 
 

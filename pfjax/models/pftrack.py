@@ -12,7 +12,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from pfjax.jit import compiler_options, fast_key, is_traced
+from pfjax.jit import fast_key
 from pfjax.models.backbone import make_backbone, normalize_images
 from pfjax.models.decoder import PETRDecoder
 from pfjax.models.future_reasoning import MotionHead
@@ -175,22 +175,14 @@ def dummy_frame(cfg):
                 prev2cur=jnp.eye(4, dtype=jnp.float32), timestamp=jnp.zeros((), jnp.float32))
 
 
+@functools.partial(jax.jit, static_argnums=1)
 def init(rng, cfg):
     """Model parameters for ``cfg`` (a ``Config``), jitted. Use ``jax.eval_shape(lambda r: init(r, cfg), rng)``
     for shapes without compute."""
-    if is_traced(rng):   # inside someone's jit / eval_shape: a nested jit may not set compile options
-        return _init_body(rng, cfg)
-    return _init(rng, cfg)
-
-
-def _init_body(rng, cfg):
     frame = dummy_frame(cfg)
     variables = PFTrack(cfg.model).init({"params": fast_key(rng)}, frame["images"], frame["lidar2img"],
                                         *dummy_track_inputs(cfg), train=False)
     return variables["params"]
-
-
-_init = jax.jit(_init_body, static_argnums=1, compiler_options=compiler_options())
 
 
 def apply_model(params, cfg, frame, track_feat, track_ref, track_queue, track_queue_mask,

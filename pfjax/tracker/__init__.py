@@ -41,8 +41,7 @@ Life-cycle decisions pfjax adds (config switches in ``cfg.tracker``): ``drop_out
 track propagated out of ``pc_range`` (its slot would otherwise leak); ``ego_rotate`` rotates
 yaw, velocity and the stored forecast with the ego motion; without ``extension`` a low-score
 track takes its noisy outputs and still dies after ``max_age`` misses. ``state.overflow`` is
-sticky: check it on the host after a scene. ``PFJAX_XLA_OPT_LEVEL`` (env, read at import)
-sets XLA's backend optimisation level of these jits (the tests use 0: faster compiles).
+sticky: check it on the host after a scene.
 """
 from pfjax.tracker.detect import detect_frame, detect_sequence
 from pfjax.tracker.life_cycle import allocate_births, emit, life_cycle, write_tracks

@@ -26,7 +26,6 @@ import functools
 import jax
 import jax.numpy as jnp
 
-from pfjax.jit import compiler_options, is_traced
 from pfjax.models.pftrack import frame_forward
 from pfjax.tracker.life_cycle import _fill
 from pfjax.tracker.state import init_state
@@ -64,7 +63,7 @@ def _detect(params, cfg, frames, k_det, mode):
     return jax.lax.scan(lambda c, fr: (c, f(fr)), None, frames)[1]
 
 
-@functools.partial(jax.jit, static_argnums=(1, 3, 4), compiler_options=compiler_options())
+@functools.partial(jax.jit, static_argnums=(1, 3, 4))
 def _detect_jit(params, cfg, frames, k_det, mode):
     return _detect(params, cfg, frames, k_det, mode)
 
@@ -78,6 +77,4 @@ def detect_sequence(params, cfg, frames, k_det: int = K_DET, mode: str = "scan")
     if mode not in ("scan", "vmap"):
         raise ValueError(f"mode must be 'scan' or 'vmap', not {mode!r}")
     frames = {k: frames[k] for k in ("images", "lidar2img")}   # nothing else is read
-    if is_traced(params, frames):
-        return _detect(params, cfg, frames, k_det, mode)
     return _detect_jit(params, cfg, frames, k_det, mode)

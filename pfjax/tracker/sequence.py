@@ -14,7 +14,6 @@ import functools
 
 import jax
 
-from pfjax.jit import compiler_options, is_traced
 from pfjax.models.pftrack import frame_forward
 from pfjax.tracker.life_cycle import emit, life_cycle
 from pfjax.tracker.propagation import propagate
@@ -44,7 +43,7 @@ def _scan(params, cfg, frames, rng, state):
     return jax.lax.scan(body, state, frames)
 
 
-@functools.partial(jax.jit, static_argnums=1, compiler_options=compiler_options())
+@functools.partial(jax.jit, static_argnums=1)
 def _track_sequence(params, cfg, frames, rng, state):
     return _scan(params, cfg, frames, rng, state)
 
@@ -54,12 +53,10 @@ def track_sequence(params, cfg, frames, rng=None, state=None):
 
     Pass ``state`` to continue a scene in chunks (flat memory over any length)."""
     rng = jax.random.PRNGKey(0) if rng is None else rng
-    if is_traced(params, frames, rng, state):   # already inside a jit: plain scan
-        return _scan(params, cfg, frames, rng, state)
     return _track_sequence(params, cfg, frames, rng, state)
 
 
-@functools.partial(jax.jit, static_argnums=1, compiler_options=compiler_options())
+@functools.partial(jax.jit, static_argnums=1)
 def _track_scenes(params, cfg, frames, rng):
     return jax.vmap(lambda f: _scan(params, cfg, f, rng, None))(frames)
 
@@ -67,12 +64,10 @@ def _track_scenes(params, cfg, frames, rng):
 def track_scenes(params, cfg, frames, rng=None):
     """S scenes of equal length: frames [S, T, ...] -> (states [S], outputs [S, T, K_out, ...])."""
     rng = jax.random.PRNGKey(0) if rng is None else rng
-    if is_traced(params, frames, rng):
-        return jax.vmap(lambda f: _scan(params, cfg, f, rng, None))(frames)
     return _track_scenes(params, cfg, frames, rng)
 
 
-@functools.partial(jax.jit, static_argnums=1, compiler_options=compiler_options())
+@functools.partial(jax.jit, static_argnums=1)
 def jit_step(params, cfg, state, frame, rng=None):
     """``step`` jitted: what ``track_loop`` dispatches each frame."""
     return step(params, cfg, state, frame, rng)

@@ -205,10 +205,9 @@ def make_train_step(cfg, tx, *, mesh=None, donate: bool = True):
     """-> jitted ``step(state, batch) -> (state, metrics)``; with ``mesh``, the batch's leading
     axis is sharded over mesh axis "data" and the state replicated."""
     import functools
-    from pfjax.jit import compiler_options
 
     fn = functools.partial(train_step, cfg=cfg, tx=tx, mesh=mesh)
-    kw = dict(donate_argnums=(0,) if donate else (), compiler_options=compiler_options())   # test suite: -O0
+    kw = dict(donate_argnums=(0,) if donate else ())
     if mesh is not None:
         rep, data = shardings(mesh)
         kw.update(in_shardings=(rep, data), out_shardings=(rep, rep))
