@@ -1,7 +1,7 @@
 """Track, evaluate and draw a small synthetic world with the shipped PF-Track model.
 
     pfjax demo                            # everything under ./pfjax-demo
-    pfjax demo --out /tmp/demo --scenes 2 --samples 40
+    pfjax demo --out demo --scenes 2 --samples 40
 
 Stages, each timed:
   world  write val scene(s) of the synthetic nuScenes-format world from seed 9001 (training

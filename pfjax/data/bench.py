@@ -1,7 +1,7 @@
 """Loader throughput, cold (decode + resize + cache write) and cached, in keyframes per second.
 
-    pfjax world --out /tmp/bw --scenes 1 --val-scenes 1        # 2 scenes x 40 keyframes, 640x360
-    python -m pfjax.data.bench --dataroot /tmp/bw --version v1.0-trainval --final 800x320 640x256
+    pfjax world --out worlds/bw --scenes 1 --val-scenes 1        # 2 scenes x 40 keyframes, 640x360
+    python -m pfjax.data.bench --dataroot worlds/bw --version v1.0-trainval --final 800x320 640x256
 
 Each config gets a fresh cache folder; 'cached' is the best of ``--repeats`` reloads and reads
 every image page (``mmap=True`` returns memory maps, so touching them is part of the cost).

@@ -3,8 +3,8 @@
 Val scenes take names from the official nuScenes `val` list and train scenes from the
 `train` list, so the devkit's `val` split selects the generated val scenes.
 
-    pfjax world --out /tmp/world --scenes 4 --val-scenes 2          # 6 scenes x 40 keyframes
-    pfjax world --out /tmp/tiny --scenes 2 --val-scenes 1 --samples 10 --resolution 200x112
+    pfjax world --out worlds/w --scenes 4 --val-scenes 2          # 6 scenes x 40 keyframes
+    pfjax world --out worlds/tiny --scenes 2 --val-scenes 1 --samples 10 --resolution 200x112
 """
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """Write a synthetic world as a nuScenes v1.0-trainval dataset.
 
-    summary = pfjax.world.generate("/tmp/world", scenes=4, val_scenes=2, samples=40)
+    summary = pfjax.world.generate("worlds/w", scenes=4, val_scenes=2, samples=40)
 
 Layout: ``v1.0-trainval/*.json`` (the 13 tables), ``samples/CAM_*/*.jpg``,
 ``samples/LIDAR_TOP/*.pcd.bin`` (small placeholder clouds: 64 ground points, 5 float32
