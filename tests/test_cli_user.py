@@ -80,7 +80,7 @@ def no_work(monkeypatch):
     import pfjax.world
     from pfjax.data import loader
     from pfjax.eval import validate
-    from pfjax.tracker import run as track_run
+    from pfjax.models import load as model_load
     from pfjax.viz import cli as viz_cli
 
     def tripwire(*a, **k):
@@ -90,7 +90,7 @@ def no_work(monkeypatch):
     monkeypatch.setattr(pfjax.world, "generate", tripwire)  # `pfjax demo`'s import
     monkeypatch.setattr(loader, "load_scenes", tripwire)
     monkeypatch.setattr(validate, "read_results", tripwire)
-    monkeypatch.setattr(track_run, "load_model", tripwire)
+    monkeypatch.setattr(model_load, "load_model", tripwire)
     monkeypatch.setattr(viz_cli, "load_scene_by_name", tripwire)
 
 
@@ -214,12 +214,12 @@ DATA_COMMANDS = ("data", "eval", "track", "viz")
 
 @pytest.fixture
 def no_model(monkeypatch):
-    from pfjax.tracker import run as track_run
+    from pfjax.models import load as model_load
 
     def tripwire(*a, **k):
         raise AssertionError("the model was loaded before the data was checked")
 
-    monkeypatch.setattr(track_run, "load_model", tripwire)
+    monkeypatch.setattr(model_load, "load_model", tripwire)
 
 
 @pytest.mark.parametrize("command", DATA_COMMANDS)
