@@ -83,10 +83,8 @@ def main(argv=None) -> int:
 
     from common import machine
     from pfjax.configs import apply_overrides, get_config
-    from pfjax.data import load_scenes
-    from pfjax.train import loop, step as S
+    from pfjax.data import load_scenes, loader_config
 
-    S._model()
     base = get_config(args.config)
     with tempfile.TemporaryDirectory() as tmp:
         dataroot = args.dataroot
@@ -94,7 +92,7 @@ def main(argv=None) -> int:
             from pfjax.world import generate
             dataroot = str(Path(tmp) / "world")
             generate(dataroot, scenes=1, val_scenes=0, samples=4, seed=0)
-        scenes = load_scenes(dataroot, args.version, args.split, loop.loader_config(base), progress=False)[:2]
+        scenes = load_scenes(dataroot, args.version, args.split, loader_config(base, training=True), progress=False)[:2]
         print(f"# {args.config}, B={base.train.batch_size}, {machine()}")
         print("| variant | compile + 1st step (s) | median s/step |\n|---|---|---|")
         for v in args.variants:

@@ -124,7 +124,6 @@ def train(cfg, *, workdir, dataroot=None, version=None, steps=None, init=None, s
                                       version=version, steps=total, init=str(init) if init else None))
     if lead:
         (workdir / "config.json").write_text(json.dumps(record, indent=2) + "\n")
-    S._model()  # import the model outside any trace (its modules hold jnp constants)
     tx = optim.make_optimizer(t, t.total_steps)
     rep, _ = S.shardings(mesh)
     rng = jax.random.key(cfg.seed)
