@@ -276,3 +276,20 @@ def test_the_shipped_model_in_the_repository_loads_with_this_code(monkeypatch):
     assert m.cfg.train.stage == "f3" and m.cfg.model.prediction and m.cfg.tracker.extension
     count = sum(int(np.prod(np.shape(x))) for x in jax.tree.leaves(m.params))
     assert count == m.info["param_count"]
+
+
+def test_the_shipped_config_is_the_recipe_the_shipped_model_records():
+    """Config "shipped" (what the shipped model's config.json names) has the model, the training stage and
+    the schedule of the f3 run the model records, and tracks at record threshold 0.3; its f1 stage is that
+    run's f1 model."""
+    from pfjax.configs import get_config
+    from pfjax.models.load import SHIPPED
+
+    info = json.loads((SHIPPED / "config.json").read_text())
+    assert info["config"] == "shipped"
+    trained, shipped = get_config(info["training"]["config_name"]), get_config("shipped")
+    assert shipped.model == trained.model and shipped.tracker == trained.tracker.replace(record_threshold=0.3)
+    differ = {k for k in trained.train.__dataclass_fields__ if getattr(trained.train, k) != getattr(shipped.train, k)}
+    assert differ == {"keep_checkpoints"}, differ
+    f1 = get_config(info["training"]["init_run"]["config_name"])
+    assert get_config("shipped_f1").model == f1.model and get_config("shipped_f1").train.stage == "f1"
