@@ -308,6 +308,24 @@ def train_variant(name, overrides, *, base, steps, f1, runs_dir, dataroot, versi
     return workdir
 
 
+def over_seeds(rows, keys=("amota", "amotp", "recall", "mota", "ids")) -> list:
+    """Rows of one table over training seeds (each with ``row`` and ``seed``) -> one row per ``row`` label:
+    the mean of each metric in ``keys`` over the seeds, ``KEY_range`` its spread (max - min: a difference
+    between two labels smaller than both spreads is within the seeds' noise), ``seeds`` how many."""
+    out = {}
+    for r in rows:
+        out.setdefault(r["row"], []).append(r)
+    merged = []
+    for label, group in out.items():
+        m = {k: v for k, v in group[0].items() if k not in keys and k != "seed"}
+        for k in keys:
+            vals = [g[k] for g in group if g.get(k) is not None and not (isinstance(g[k], float) and math.isnan(g[k]))]
+            m[k] = sum(vals) / len(vals) if vals else None
+            m[f"{k}_range"] = max(vals) - min(vals) if vals else None
+        merged.append(dict(m, seeds=len(group)))
+    return merged
+
+
 def variant_main(name, doc, variants, paper=None):
     """CLI of a trained-variant script. ``variants``: {run name: (train overrides, {row label:
     eval overrides})}; ``paper``: {row label: {column key: paper value}}. Trains the selected
@@ -315,11 +333,15 @@ def variant_main(name, doc, variants, paper=None):
     from pfjax.configs import get_config, parse_overrides
 
     p = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--f1", default="runs/f1_q500", help="stage-f1 checkpoint every variant starts from")
+    p.add_argument("--f1", default="runs/shipped_f1", help="stage-f1 checkpoint every variant starts from (a shipped_f1 run)")
     p.add_argument("--runs-dir", default="runs/variants")
-    p.add_argument("--base", default="f3", help="stage config the variants override (tiny_f3 for smoke tests)")
+    p.add_argument("--base", default="shipped_f3", help="stage config the variants override (default: the shipped "
+                   "model's tracker stage, so every variant trains to its budget; tiny_f3 for smoke tests)")
     p.add_argument("--steps", type=int, default=None,
                    help="training steps per variant (default: the base's total_steps)")
+    p.add_argument("--seeds", default="0", help="training seeds, comma-separated (e.g. 0,1): each variant is trained "
+                   "once per seed (seed 0 in RUNS/NAME, seed s in RUNS/NAME_sS); the table gives each seed's row, "
+                   "then each row's mean over the seeds with its spread")
     p.add_argument("--variants", default=None, help=f"comma-separated subset of {','.join(variants)}")
     p.add_argument("--eval-only", action="store_true", help="evaluate existing runs, train nothing")
     p.add_argument("--eval-overrides", default="", help="tracker overrides added to every row's evaluation "
@@ -337,29 +359,37 @@ def variant_main(name, doc, variants, paper=None):
     unknown = set(chosen) - set(variants)
     if unknown:
         p.error(f"unknown variants {sorted(unknown)}; known: {', '.join(variants)}")
+    seeds = [int(x) for x in a.seeds.split(",")]
+    runs = [(v, seed, v if seed == 0 else f"{v}_s{seed}") for v in chosen for seed in seeds]
     if not a.eval_only:
-        for v in chosen:
-            train_variant(v, variants[v][0], base=a.base, steps=steps, f1=a.f1, runs_dir=a.runs_dir,
-                          dataroot=a.dataroot, version=a.version)
+        for v, seed, run in runs:
+            train_variant(run, dict(variants[v][0], **({"seed": seed} if seed else {})), base=a.base, steps=steps,
+                          f1=a.f1, runs_dir=a.runs_dir, dataroot=a.dataroot, version=a.version)
     rows = []
-    for v in chosen:
-        workdir = Path(a.runs_dir) / v
+    for v, seed, run in runs:
+        workdir = Path(a.runs_dir) / run
         if not checkpoint_steps(workdir):
-            print(f"[{v}] no checkpoint in {workdir}: skipped", file=sys.stderr)
+            print(f"[{run}] no checkpoint in {workdir}: skipped", file=sys.stderr)
             continue
         for label, ev in variants[v][1].items():
-            print(f"[{v}] evaluating {label!r} {ev or ''}", file=sys.stderr)
+            print(f"[{run}] evaluating {label!r} {ev or ''}", file=sys.stderr)
             s = evaluate_model(workdir, None, a.eval_dataroot, a.version, a.split, progress=False,
                                overrides={**parse_overrides(a.eval_overrides or ""), **ev})
-            rows.append(dict(row=label, variant=v, step=s["step"], train=settings_text(variants[v][0]),
+            rows.append(dict(row=label, variant=run, seed=seed, step=s["step"], train=settings_text(variants[v][0]),
                              eval=settings_text(ev), **metric_values(s), num_boxes=s["num_boxes"],
                              **{f"paper_{k}": x for k, x in (paper or {}).get(label, {}).items()}))
     cols = [("row", "row"), ("run", "variant"), ("trained with", "train"), ("inference", "eval"), *METRIC_COLUMNS,
             ("boxes", "num_boxes"), ("step", "step")]
     cols += [(f"paper {h}", f"paper_{k}") for h, k in METRIC_COLUMNS if any(f"paper_{k}" in r for r in rows)]
-    md = (f"# {name}\n\nTrained: stage {a.base} from {a.f1}, {steps} steps each (runs in {a.runs_dir}); "
-          f"evaluated on {a.eval_dataroot} split {a.split}"
+    md = (f"# {name}\n\nTrained: stage {a.base} from {a.f1}, {steps} steps each, seeds {a.seeds} (runs in "
+          f"{a.runs_dir}); evaluated on {a.eval_dataroot} split {a.split}"
           + (f" with {a.eval_overrides} added to every row" if a.eval_overrides else "")
           + f". Machine: {machine()}.\n\n" + markdown_table(rows, cols))
+    if len(seeds) > 1:
+        mean_cols = [("row", "row"), ("seeds", "seeds"), ("inference", "eval")]
+        for h, k in METRIC_COLUMNS:
+            mean_cols += [(h, k), (f"{h} range", f"{k}_range")]
+        md += ("\nMean over the seeds (range: max - min; a difference between two rows smaller than both "
+               "ranges is within the seeds' noise):\n\n" + markdown_table(over_seeds(rows), mean_cols))
     save_results(a.out_name, rows, md, meta=dict(vars(a), steps=steps, machine=machine()), out_dir=a.out_dir)
     return 0

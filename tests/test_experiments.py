@@ -247,3 +247,15 @@ def test_track_drift_follow_ratio_and_distance_by_age():
     assert s["object_speed"] == pytest.approx(2.0) and s["decoded_speed"] == pytest.approx(2.0)
     both = track_drift.drift_report(tracks, instances, max_age=4)["pedestrian"]
     assert both["tracks"] == 3 and both["n"] == [3, 2, 2, 2]
+
+
+def test_over_seeds_gives_each_rows_mean_and_spread():
+    rows = [dict(row="baseline", seed=0, variant="b", amota=0.30, ids=100.0, eval="-"),
+            dict(row="baseline", seed=1, variant="b_s1", amota=0.34, ids=80.0, eval="-"),
+            dict(row="+QR", seed=0, variant="q", amota=0.40, ids=float("nan"), eval="-"),
+            dict(row="+QR", seed=1, variant="q_s1", amota=0.36, ids=60.0, eval="-")]
+    got = {r["row"]: r for r in common.over_seeds(rows, keys=("amota", "ids"))}
+    assert got["baseline"]["amota"] == pytest.approx(0.32) and got["baseline"]["amota_range"] == pytest.approx(0.04)
+    assert got["baseline"]["ids"] == 90.0 and got["baseline"]["ids_range"] == 20.0 and got["baseline"]["seeds"] == 2
+    assert got["+QR"]["ids"] == 60.0 and got["+QR"]["ids_range"] == 0.0   # a NaN seed is left out, not averaged
+    assert "seed" not in got["+QR"] and list(got) == ["baseline", "+QR"]
