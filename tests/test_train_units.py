@@ -143,6 +143,18 @@ def test_backbone_gets_a_tenth_of_the_lr():
     assert optim.param_labels(params) == {"backbone": {"w": "backbone"}, "head": {"w": "rest"}}
 
 
+def test_paper_f_tracker_stage_leaves_the_backbone_fixed():
+    """paper_f_f3 (the paper's full-resolution recipe: f3 on a fixed f1 backbone): an AdamW step with weight
+    decay moves every parameter but the backbone's."""
+    from pfjax.configs import get_config
+    cfg = get_config("paper_f_f3")
+    assert cfg.model.image_size == (1600, 640) and cfg.train.stage == "f3" and cfg.train.clip_len == 3
+    tx = optim.make_optimizer(cfg.train.replace(warmup_steps=0), 100)
+    params = {"backbone": {"w": jnp.ones(3)}, "head": {"w": jnp.ones(3)}}
+    upd, _ = tx.update(jax.tree.map(jnp.ones_like, params), tx.init(params), params)
+    assert np.all(np.asarray(upd["backbone"]["w"]) == 0.0) and np.all(np.asarray(upd["head"]["w"]) < 0.0)
+
+
 def test_schedule_warmup_then_cosine():
     s = optim.schedule(lr=2e-4, warmup_steps=500, total_steps=5000)
     assert float(s(0)) == 0.0 and abs(float(s(500)) - 2e-4) < 1e-9 and float(s(5000)) < 1e-6

@@ -8,10 +8,16 @@ tiny_released  tests of pfjax convert: tiny in the released architecture, scaled
 cpu_default    the model trainable on this 2-core CPU in a few hours (see its docstring)
 paper_s        PF-Track-S: 800x320, VoVNetV2-99, 500 queries, 256-d, 6 decoder layers
 paper_f        PF-Track-F: 1600x640, otherwise paper_s (max_age 6, docs/METHOD.md §4.3)
+shipped        the model in pfjax/assets/model: cpu_default + SHIPPED_OPTIONS, tracked at record 0.3
 =============  ===========================================================================
 
-``get_config("cpu_default:max_age=3,extension=False")`` applies overrides to the tracker or
-model section (whichever has the field); values are parsed as Python literals.
+Training stages: ``f1`` / ``f3`` / ``f5`` (cpu_default), ``shipped_f1`` / ``shipped_f3`` (the shipped
+model's recipe), ``gpu_f1`` / ``gpu_f3`` (it on one GPU), ``paper_s_f1`` / ``paper_s_f3``,
+``paper_f_f1`` / ``paper_f_f3`` (frozen backbone), ``tiny_f1`` / ``tiny_f3`` (tests).
+
+``get_config("cpu_default:max_age=3,extension=False")`` applies overrides to the config's own
+fields (``name``, ``seed``) or to whichever section has the field (tracker, model, train,
+backbone; ``backbone.name=...`` names the section); values are parsed as Python literals.
 """
 from __future__ import annotations
 
@@ -242,8 +248,23 @@ def paper_s_f3() -> Config:
                   gridmask_prob=0.7, gt_capacity=128, checkpoint_every=1000)
 
 
+def paper_f_f1() -> Config:
+    """PF-Track-F detector stage (the paper's full-resolution recipe, docs/METHOD.md §6.9): 1600x640, 24 epochs
+    of single-frame detection (~3,500 steps per epoch at B=8), GridMask 0.7."""
+    return _stage(paper_f, "f1", batch_size=8, total_steps=24 * 3500, resize_range=(1.0, 1.15),
+                  gridmask_prob=0.7, gt_capacity=128, checkpoint_every=1000)
+
+
+def paper_f_f3() -> Config:
+    """PF-Track-F tracker stage, --init paper_f_f1: the backbone fixed (``backbone_lr_mult=0``: no update, no
+    weight decay reaches it), the tracker trained on 3-frame clips for another 24 epochs."""
+    return _stage(paper_f, "f3", batch_size=8, total_steps=24 * 3500, resize_range=(1.0, 1.15), backbone_lr_mult=0.0,
+                  gridmask_prob=0.7, gt_capacity=128, checkpoint_every=1000)
+
+
 CONFIGS.update(f1=f1, f3=f3, f5=f5, shipped=shipped, shipped_f1=shipped_f1, shipped_f3=shipped_f3, gpu_f1=gpu_f1,
-               gpu_f3=gpu_f3, tiny_f1=tiny_f1, tiny_f3=tiny_f3, paper_s_f1=paper_s_f1, paper_s_f3=paper_s_f3)
+               gpu_f3=gpu_f3, tiny_f1=tiny_f1, tiny_f3=tiny_f3, paper_s_f1=paper_s_f1, paper_s_f3=paper_s_f3,
+               paper_f_f1=paper_f_f1, paper_f_f3=paper_f_f3)
 
 def override(cfg: Config, **kw) -> Config:
     """Set fields by name: the config's own (``name``, ``seed``) first, then whichever section (tracker,
