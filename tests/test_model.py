@@ -130,6 +130,11 @@ def test_configs_registry_and_overrides():
     assert get_config("tiny:matcher=greedy").train.matcher == "greedy"
     cfg = get_config("tiny:image_size=(64, 32),max_age=2,widths=(8,16,32)")   # tuples keep their commas
     assert cfg.model.image_size == (64, 32) and cfg.tracker.max_age == 2 and cfg.model.backbone.widths == (8, 16, 32)
+    # the config's own fields come first; a section name picks the section
+    cfg = get_config('tiny:name="mine",seed=3,backbone.name="resnet50",tracker.num_slots=5')
+    assert (cfg.name, cfg.seed, cfg.model.backbone.name, cfg.tracker.num_slots) == ("mine", 3, "resnet50", 5)
+    with pytest.raises(KeyError, match="train.max_age"):
+        get_config("tiny:train.max_age=1")
 
 
 def test_config_from_dict_round_trips_and_fills_legacy_fields():
@@ -143,6 +148,13 @@ def test_config_from_dict_round_trips_and_fills_legacy_fields():
     del old["model"]["multiview_pe"], old["train"]["valid_flag"]
     cfg = config_from_dict(old)
     assert (cfg.model.multiview_pe, cfg.train.valid_flag) == (False, False)
+    # a removed option reads back when it holds the value that is today's behaviour, and is refused otherwise
+    old = json.loads(json.dumps(get_config("f3").to_dict(), default=list))
+    old["tracker"]["reanchor"], old["model"]["image_queries"], old["train"]["extra"] = 0.0, 0, []
+    assert config_from_dict(old) == get_config("f3")
+    old["tracker"]["reanchor"] = 2.0
+    with pytest.raises(KeyError, match="reanchor"):
+        config_from_dict(old)
     assert get_config("f1").model.multiview_pe and get_config("f1").train.valid_flag
     assert set(LEGACY_VALUES) == {type(cfg.model), type(cfg.train)}
     with pytest.raises(KeyError, match="no_such"):
