@@ -114,23 +114,15 @@ def resolve_checkpoint(path: Path, config: str | None):
 
 def detect_split(params, cfg, dataroot, version, split, k_det, progress, bucket=8):
     """Every scene of a split through the f1 detector -> (nuScenes detection results dict, frames)."""
-    import numpy as np
     from tqdm import tqdm
 
-    from pfjax.classes import CAMERAS
-    from pfjax.data import LoaderConfig, load_scenes
+    from pfjax.data import load_scenes, loader_config
     from pfjax.eval.export import detection_submission
-    from pfjax.tracker import detect_sequence
+    from pfjax.tracker.run import detect_scene
 
-    lc = LoaderConfig(final_size=tuple(cfg.model.image_size), cameras=CAMERAS[:cfg.model.num_cameras])
-    scenes = load_scenes(dataroot, version, split, lc, progress=progress)
-    outputs = []
-    for scene in tqdm(scenes, desc=f"detect {Path(dataroot).name}/{split}", unit="scene", disable=not progress):
-        frames, T = scene.frames(), scene.num_frames
-        pad = -T % bucket   # frames are independent: pad with copies so every scene shares one compile
-        frames = {k: np.concatenate([v, np.repeat(v[-1:], pad, 0)]) if pad else v for k, v in frames.items()}
-        out = detect_sequence(params, cfg, frames, k_det=k_det)
-        outputs.append({k: np.asarray(v)[:T] for k, v in out.items()})
+    scenes = load_scenes(dataroot, version, split, loader_config(cfg), progress=progress)
+    outputs = [detect_scene(params, cfg, scene.frames(), bucket=bucket, k_det=k_det)   # (padded chunks: one compile)
+               for scene in tqdm(scenes, desc=f"detect {Path(dataroot).name}/{split}", unit="scene", disable=not progress)]
     return detection_submission(scenes, outputs), sum(s.num_frames for s in scenes)
 
 
@@ -172,11 +164,9 @@ def markdown(res) -> str:
 def main(argv=None) -> int:
     args = parse_args(argv)
     t_start = time.time()
-    import jax
     import numpy as np
     from tqdm import tqdm
 
-    from pfjax import models
     from pfjax.baselines import run_baseline
     from pfjax.baselines.common import write_results
     from pfjax.classes import TRACKING_CLASSES
@@ -184,13 +174,13 @@ def main(argv=None) -> int:
     from pfjax.eval.detection import evaluate_detection
     from pfjax.eval.gt import Tables
     from pfjax.eval.tracking import evaluate_tracking
-    from pfjax.models.load import load_params
+    from pfjax.models.load import load_model
 
     trackers = [t for t in args.trackers.split(",") if t]
     grid = [float(x) for x in args.thresholds.split(",")]
     step_dir, step, config = resolve_checkpoint(Path(args.checkpoint), args.config)
     cfg = get_config(config)
-    params = load_params(step_dir, jax.eval_shape(lambda r: models.init(r, cfg), jax.random.PRNGKey(0)))
+    params = load_model(step_dir, cfg).params
     print(f"tbd_baselines: {step_dir} (step {step}, config {cfg.name})", file=sys.stderr)
     work = Path(args.workdir)
     work.mkdir(parents=True, exist_ok=True)

@@ -259,3 +259,21 @@ def test_over_seeds_gives_each_rows_mean_and_spread():
     assert got["baseline"]["ids"] == 90.0 and got["baseline"]["ids_range"] == 20.0 and got["baseline"]["seeds"] == 2
     assert got["+QR"]["ids"] == 60.0 and got["+QR"]["ids_range"] == 0.0   # a NaN seed is left out, not averaged
     assert "seed" not in got["+QR"] and list(got) == ["baseline", "+QR"]
+
+
+def test_tbd_baselines_tunes_on_one_split_and_scores_another(tiny_world, tmp_path, capsys):
+    """experiments/tbd_baselines.py end to end on a random tiny detector: detections of both splits, the
+    threshold tuned on one, the table written with the paper's numbers beside it."""
+    import tbd_baselines
+
+    root, version = tiny_world
+    args = random_model_args(tmp_path, "tiny", tiny_world)
+    ckpt = args[args.index("--checkpoint") + 1]
+    assert tbd_baselines.main(["--checkpoint", ckpt, "--config", "tiny", "--version", version,
+                               "--tune-dataroot", str(root), "--tune-split", "train", "--eval-dataroot", str(root),
+                               "--trackers", "greedy", "--thresholds", "0.0,0.5", "--k-det", "16",
+                               "--workdir", str(tmp_path / "w"), "--out-dir", str(tmp_path / "r"), "--no-progress"]) == 0
+    md = (tmp_path / "r" / "tbd_baselines.md").read_text()
+    assert "greedy" in md and "CenterPoint" in md and "0.383" in md
+    rows = json.loads((tmp_path / "r" / "tbd_baselines.json").read_text())["rows"]
+    assert [r["tracker"] for r in rows] == ["greedy"] and rows[0]["threshold"] in (0.0, 0.5)

@@ -52,7 +52,7 @@ def run_scene(params, cfg, frames, mode="scan", bucket=8, on_frames=None):
     return {k: np.concatenate([p[k] for p in parts], 0)[:T] for k in parts[0]}, bool(state.overflow)
 
 
-def detect_scene(params, cfg, frames, bucket=8, on_frames=None):
+def detect_scene(params, cfg, frames, bucket=8, on_frames=None, k_det=None):
     """One scene through the f1 detector alone (``tracker.detect_sequence``) -> detections dict of
     NumPy [T, K_det, ...], in chunks of ``bucket`` frames (frames are independent; one compile for
     all scenes), ``on_frames(n)`` after each chunk."""
@@ -64,7 +64,8 @@ def detect_scene(params, cfg, frames, bucket=8, on_frames=None):
     T = int(frames["images"].shape[0])
     parts = []
     for n, chunk in _chunks({k: frames[k] for k in ("images", "lidar2img")}, bucket):
-        parts.append({k: np.asarray(v) for k, v in jax.device_get(tracker.detect_sequence(params, cfg, chunk)).items()})
+        det = tracker.detect_sequence(params, cfg, chunk, **({} if k_det is None else dict(k_det=k_det)))
+        parts.append({k: np.asarray(v) for k, v in jax.device_get(det).items()})
         if on_frames is not None:
             on_frames(n)
     return {k: np.concatenate([p[k] for p in parts], 0)[:T] for k in parts[0]}
