@@ -197,7 +197,8 @@ def shipped() -> Config:
 
 
 def _gpu_stage(stage_fn, name: str, **train) -> Config:
-    return stage_fn().replace(name=name).replace(train=stage_fn().train.replace(keep_checkpoints=2, **train))
+    cfg = stage_fn()
+    return cfg.replace(name=name, train=cfg.train.replace(keep_checkpoints=2, **train))
 
 
 def gpu_f1() -> Config:
