@@ -113,16 +113,6 @@ def _tables(dataroot, version):
     return _TABLES[key]
 
 
-def _run_scene(params, cfg, frames):
-    """One scene -> NumPy outputs [T, K_out, ...], via the tracker CLI's helper (pads T to a bucket
-    so scenes of nearby length share one compiled scan)."""
-    try:
-        from pfjax.tracker.run import run_scene
-    except ImportError:
-        from pfjax.tracker.cli import run_scene
-    out = run_scene(params, cfg, frames)
-    return out[0] if isinstance(out, tuple) else out
-
 def add_model_frame_args(p, *, frames: int):
     """--checkpoint/--config (the model), --dataroot/--version/--split/--frames (the frames)."""
     p.add_argument("--checkpoint", required=True, help="training workdir, checkpoint or shipped-model folder")
@@ -152,6 +142,7 @@ def evaluate_model(checkpoint, config=None, dataroot=None, version="v1.0-trainva
     tracker outputs per scene, e.g. for ``pfjax.eval.forecasting``).
     """
     from pfjax.eval.export import tracking_submission
+    from pfjax.tracker.run import run_scene
     from pfjax.eval.tracking import evaluate_tracking
 
     is_path = isinstance(checkpoint, (str, os.PathLike))
@@ -161,7 +152,7 @@ def evaluate_model(checkpoint, config=None, dataroot=None, version="v1.0-trainva
     t0 = time.time()
     outputs = []
     for i, scene in enumerate(scenes):
-        outputs.append(_run_scene(params, cfg, scene.frames()))
+        outputs.append(run_scene(params, cfg, scene.frames())[0])   # (padded chunks: one compiled scan)
         if progress:
             print(f"  tracked {i + 1}/{len(scenes)} scenes ({time.time() - t0:.0f} s)", file=sys.stderr)
     sub = tracking_submission(scenes, outputs)

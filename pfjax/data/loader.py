@@ -66,7 +66,6 @@ class LoaderConfig:
         return dict(final_size=list(self.final_size), resize_scale=self.resize_scale, method="pil-draft+cv2-area/linear")
 
 
-
 def loader_config(cfg, *, training: bool = False, **kw) -> LoaderConfig:
     """The loader settings a model config (``pfjax.configs.Config``) asks for: its cameras and image size;
     ``training``: also the images at the largest random scale (``train.resize_range``, the clip sampler
@@ -78,6 +77,7 @@ def loader_config(cfg, *, training: bool = False, **kw) -> LoaderConfig:
     if training:
         base.update(gt_capacity=cfg.train.gt_capacity, future_len=m.fut_len)
     return LoaderConfig(**{**base, **kw})
+
 
 def split_scene_names(tables: Tables, split: str) -> list[str]:
     """Scene names of ``split`` present in the scene table, in table order.

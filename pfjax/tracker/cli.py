@@ -27,7 +27,6 @@ import sys
 import time
 
 
-
 def add_arguments(p):
     from pfjax.data.splits import add_dataset_arguments
 

@@ -55,16 +55,17 @@ def run_scene(params, cfg, frames, mode="scan", bucket=8, on_frames=None):
 def detect_scene(params, cfg, frames, bucket=8, on_frames=None, k_det=None):
     """One scene through the f1 detector alone (``tracker.detect_sequence``) -> detections dict of
     NumPy [T, K_det, ...], in chunks of ``bucket`` frames (frames are independent; one compile for
-    all scenes), ``on_frames(n)`` after each chunk."""
+    all scenes), ``on_frames(n)`` after each chunk; ``k_det`` boxes per frame (None: detect's K_DET)."""
     import jax
     import numpy as np
 
     from pfjax import tracker
+    from pfjax.tracker.detect import K_DET
 
     T = int(frames["images"].shape[0])
     parts = []
     for n, chunk in _chunks({k: frames[k] for k in ("images", "lidar2img")}, bucket):
-        det = tracker.detect_sequence(params, cfg, chunk, **({} if k_det is None else dict(k_det=k_det)))
+        det = tracker.detect_sequence(params, cfg, chunk, k_det=K_DET if k_det is None else k_det)
         parts.append({k: np.asarray(v) for k, v in jax.device_get(det).items()})
         if on_frames is not None:
             on_frames(n)
