@@ -77,8 +77,22 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+def use_compilation_cache() -> None:
+    """JAX's persistent compilation cache for every command (compile once per machine, not once per
+    run): ``$PFJAX_COMPILE_CACHE`` or ``~/.cache/pfjax/jax-compile``; ``PFJAX_COMPILE_CACHE=0`` turns it
+    off. Set through JAX's environment variables, before any command imports JAX; a
+    ``JAX_COMPILATION_CACHE_DIR`` the user set wins."""
+    import os
+    folder = os.environ.get("PFJAX_COMPILE_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "pfjax", "jax-compile"))
+    if folder in ("0", "", "off"):
+        return
+    os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", folder)
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "1")
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
+    use_compilation_cache()
     command = next((a for a in argv if not a.startswith("-")), None)
     parser = build_parser(command if command in COMMANDS else None)
     args = parser.parse_args(argv)
