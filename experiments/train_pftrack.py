@@ -4,19 +4,21 @@ folder. Every stage is the ``pfjax`` command line (``python -m pfjax``, so the p
 install: run it from the repository root).
 
     python experiments/train_pftrack.py runs/gpu --profile gpu --export runs/gpu/export   # one GPU, ~9 min
-    python experiments/train_pftrack.py runs/cpu --profile cpu                            # this 2-core CPU box, hours
+    python experiments/train_pftrack.py runs/cpu --profile cpu                            # this 2-core CPU box, 150 min
     python experiments/train_pftrack.py runs/tiny --profile tiny                          # CPU check of the path, minutes
 
-Profiles: ``gpu`` (configs gpu_f1 / gpu_f3, B=16 / 8) fits a wall-clock budget (``--budget-s``,
-default 540): the worlds are made first; then f1 runs ``--calibrate`` steps, whose median step
+Profiles: ``gpu`` (configs gpu_f1 / gpu_f3, B=16 / 8) and ``cpu`` (configs speedrun_f1 / speedrun_f3, B=2: the
+speedrun recipe for the 2-core CPU box, BENCHMARKS.md "Time to track") fit a wall-clock budget (``--budget-s``:
+gpu 540 s, cpu 150 min): the worlds are made first; then f1 runs ``--calibrate`` steps, whose median step
 time sets the f1 schedule's length (total_steps) so that f1 ends at its share of what is left
-(``--f1-share``), and f1 resumes to that step; f3 fills the rest but ``--eval-reserve-s``, its
-step and compile time estimated from f1's (``f3_over_f1``: B=8 x 3 frames against 16 x 1, plus the
-tracker's own work), which saves a compile. A stage that overruns its deadline gets SIGINT, which
-makes ``pfjax train`` finish the step, save and exit 0, so the next stage always starts. ``cpu``
-(the shipped model's recipe, configs shipped_f1 / shipped_f3, B=2) trains the configs' step counts
-with no deadline. ``tiny`` runs
-every stage of the path in a few steps. ``--f1-steps`` / ``--f3-steps`` fix a stage's length.
+(``--f1-share``), and f1 resumes to that step; f3 fills the rest but ``--eval-reserve-s``: on the cpu
+profile calibrated the same way, on the gpu profile its step and compile time estimated from f1's
+(``f3_over_f1``: B=8 x 3 frames against 16 x 1, plus the tracker's own work), which saves a compile. A
+stage that overruns its deadline gets SIGINT, which makes ``pfjax train`` finish the step, save and exit 0,
+so the next stage always starts. The cpu profile also keeps 6 evenly spaced checkpoints per stage and
+scores them on one more unseen scene (``world_curve``) at the end: EXPORT/learning_curve.png draws f1
+mAP and f3 AMOTA against the wall-clock minute each checkpoint was written. ``tiny`` runs every stage of
+the path in a few steps (one curve point per stage). ``--f1-steps`` / ``--f3-steps`` fix a stage's length.
 Rerunning the same command resumes: finished worlds and stages are skipped, an interrupted
 training continues from its last checkpoint.
 
@@ -44,10 +46,11 @@ V = "v1.0-trainval"
 PROFILES = {
     "gpu": dict(configs=("gpu_f1", "gpu_f3"), train_scenes=48, samples="40", resolution="640x360", calibrate=20,
                 min_steps=100, max_steps=20000, budget_s=540.0, f3_over_f1=2.5),
-    "cpu": dict(configs=("shipped_f1", "shipped_f3"), train_scenes=48, samples="40", resolution="640x360", calibrate=0,
-                min_steps=0, max_steps=None, budget_s=float("inf")),
+    "cpu": dict(configs=("speedrun_f1", "speedrun_f3"), train_scenes=48, samples="40", resolution="640x360", calibrate=15,
+                min_steps=50, max_steps=10 ** 6, budget_s=150 * 60.0, f3_calibrate=True, eval_reserve_s=720.0, curve=6,
+                f1_share=0.7),
     "tiny": dict(configs=("tiny_f1", "tiny_f3"), train_scenes=2, samples="6", resolution="160x90", calibrate=0,
-                 min_steps=3, max_steps=3, budget_s=float("inf")),
+                 min_steps=3, max_steps=3, budget_s=float("inf"), curve=1),
 }
 
 
@@ -85,10 +88,11 @@ def step_time(workdir: Path) -> float:
 
 
 def train_stage(name, workdir, config, world, *, deadline, calibrate, min_steps, max_steps, init=None, log=None,
-                estimate=None):
+                estimate=None, checkpoints=0):
     """Size the schedule to the deadline, train to it. The step time comes from ``calibrate`` steps
     in a first process (one compile more), or from ``estimate`` = (s/step, s of load + compile); with
-    neither, ``max_steps`` (None: the config's total_steps) are trained. -> dict of what happened."""
+    neither, ``max_steps`` (None: the config's total_steps) are trained. ``checkpoints`` > 0: that many
+    evenly spaced checkpoints are kept (the learning curve's points). -> dict of what happened."""
     t0 = time.time()
     extra = ["--init", init] if init else []
     common = ["--dataroot", world, "--version", V, "--workdir", workdir, "--no-progress", *extra]
@@ -96,7 +100,8 @@ def train_stage(name, workdir, config, world, *, deadline, calibrate, min_steps,
         return json.loads((workdir / "done").read_text())
     steps = max_steps   # (None: the config's own total_steps)
     if calibrate:   # (0: no calibration, max_steps at once)
-        pfjax("train", "--config", f"{config}:total_steps={max_steps},log_every=1", "--steps", calibrate, *common,
+        sep = "," if ":" in config else ":"
+        pfjax("train", "--config", f"{config}{sep}total_steps={max_steps},log_every=1", "--steps", calibrate, *common,
               deadline=deadline, log=log)
         left = deadline - time.time() - 60.0   # a fresh process: load + compile again (measured in the log)
         steps = int(min(max(calibrate + left / step_time(workdir), min_steps), max_steps))
@@ -106,7 +111,9 @@ def train_stage(name, workdir, config, world, *, deadline, calibrate, min_steps,
     if steps is None:
         from pfjax.configs import get_config
         steps = get_config(config).train.total_steps
-    config = f"{config}:total_steps={steps}"
+    config = f"{config}{',' if ':' in config else ':'}total_steps={steps}"
+    if checkpoints:
+        config += f",checkpoint_every={max(1, steps // checkpoints)},keep_checkpoints={checkpoints + 2}"
     code, _ = pfjax("train", "--config", config, "--steps", steps, *common, deadline=deadline, log=log)
     rec = metrics(workdir)
     info = dict(stage=name, config=config, planned_steps=steps, steps=rec[-1]["step"],
@@ -116,14 +123,58 @@ def train_stage(name, workdir, config, world, *, deadline, calibrate, min_steps,
     return info
 
 
+def learning_curve(run: Path, first_start: float, png: Path, log=None) -> dict:
+    """Score every kept checkpoint of f1 (detection mAP / NDS) and f3 (tracking AMOTA) on RUNDIR/world_curve,
+    each at the wall-clock minute its checkpoint was written (its folder's mtime, from the run's first start);
+    draw both against minutes into ``png``. Points are cached in RUNDIR/results/curve/. -> {stage: [points]}."""
+    out_dir = run / "results" / "curve"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    world = ["--dataroot", run / "world_curve", "--version", V, "--split", "val"]
+    curve = {}
+    for stage, task, keys in (("f1", "detection", ("mean_ap", "nd_score")), ("f3", "tracking", ("amota", "recall"))):
+        ckpt = run / stage / "checkpoints"
+        steps = sorted(int(d.name) for d in ckpt.iterdir() if d.name.isdigit()) if ckpt.is_dir() else []
+        curve[stage] = []
+        for step in steps:
+            cached = out_dir / f"{stage}_{step}.json"
+            if not cached.exists():
+                res = out_dir / f"{stage}_{step}_results.json"
+                code, _ = pfjax("track", "--checkpoint", ckpt / str(step), *world, "--task", task, "--out", res,
+                                "--no-progress", log=log)
+                code, text = pfjax("eval", *world, "--results", res, "--task", task, "--json", log=log) if code == 0 else (code, "")
+                if code:
+                    continue
+                m = json.loads(text)
+                cached.write_text(json.dumps(dict(step=step, minutes=round(((ckpt / str(step)).stat().st_mtime - first_start) / 60, 2),
+                                                  **{k: m[k] for k in keys})) + "\n")
+            curve[stage].append(json.loads(cached.read_text()))
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for stage, key, label in (("f1", "mean_ap", "f1 detection mAP"), ("f3", "amota", "f3 tracking AMOTA")):
+        pts = curve.get(stage, [])
+        ax.plot([p["minutes"] for p in pts], [p[key] for p in pts], "o-", label=label)
+    ax.set_xlabel("wall-clock minutes since the run started")
+    ax.set_ylabel("score on the unseen curve world")
+    ax.set_title(f"{run.name}: learning curve")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(png, dpi=110)
+    plt.close(fig)
+    return curve
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("rundir", type=Path, help="run folder (worlds, training workdirs, results)")
     p.add_argument("--export", type=Path, default=None, help="folder for model/, summary.json, metrics (default RUNDIR/export)")
     p.add_argument("--profile", choices=sorted(PROFILES), default="gpu", help="gpu (default), cpu or tiny (see above)")
-    p.add_argument("--budget-s", type=float, default=None, help="wall-clock budget of the whole run (gpu: 540 s; cpu / tiny: none)")
-    p.add_argument("--f1-share", type=float, default=0.62, help="f1's share of the training time (default 0.62)")
-    p.add_argument("--eval-reserve-s", type=float, default=120.0, help="time kept for the metrics and the export (default 120)")
+    p.add_argument("--budget-s", type=float, default=None, help="wall-clock budget of the whole run (gpu: 540 s; cpu: 9000 s; tiny: none)")
+    p.add_argument("--f1-share", type=float, default=None, help="f1's share of the training time (gpu 0.62, cpu 0.7)")
+    p.add_argument("--eval-reserve-s", type=float, default=None,
+                   help="time kept for the metrics, the learning curve and the export (cpu 720 s, else 120)")
     p.add_argument("--train-scenes", type=int, default=None, help="easy-tier training scenes (gpu / cpu: 48, tiny: 2)")
     p.add_argument("--val-seed", type=int, default=9101, help="seed of the unseen evaluation world (default 9101)")
     p.add_argument("--workers", type=int, default=min(os.cpu_count() or 1, 16), help="world rendering processes")
@@ -139,6 +190,12 @@ def main(argv=None):
     log = open(run / "stages.log", "a")
     prof = dict(PROFILES[args.profile])
     budget = args.budget_s if args.budget_s is not None else prof["budget_s"]
+    f1_share = args.f1_share if args.f1_share is not None else prof.get("f1_share", 0.62)
+    reserve = args.eval_reserve_s if args.eval_reserve_s is not None else prof.get("eval_reserve_s", 120.0)
+    points = prof.get("curve", 0)   # checkpoints per stage scored for the learning curve (0: none)
+    if not (run / "started.json").exists():   # the learning curve's clock: the first start of this run
+        (run / "started.json").write_text(json.dumps(dict(time=start)) + "\n")
+    first_start = json.loads((run / "started.json").read_text())["time"]
     n_train = args.train_scenes or prof["train_scenes"]
     cal, lo, hi = prof["calibrate"], prof["min_steps"], prof["max_steps"]
     cfg1, cfg3 = prof["configs"]
@@ -151,7 +208,10 @@ def main(argv=None):
 
     # ------------------------------------------------------------ worlds
     t = time.time()
-    for name, scenes, val, seed in (("world_train", n_train, 0, 1), ("world_val", 0, 3, args.val_seed)):
+    worlds = [("world_train", n_train, 0, 1), ("world_val", 0, 3, args.val_seed)]
+    if points:   # the learning curve's points are scored on one more unseen scene (cheaper than world_val)
+        worlds.append(("world_curve", 0, 1, args.val_seed + 1))
+    for name, scenes, val, seed in worlds:
         if not (run / name / "pfjax_world.json").exists():
             code, _ = pfjax("world", "--out", run / name, "--scenes", scenes, "--val-scenes", val, "--seed", seed,
                             "--samples", prof["samples"], "--resolution", prof["resolution"],
@@ -161,20 +221,21 @@ def main(argv=None):
     summary["stages"]["worlds"] = dict(seconds=round(time.time() - t, 1), train_scenes=n_train)
 
     # ------------------------------------------------------------ f1, f3
-    train_left = budget - (time.time() - start) - args.eval_reserve_s
-    f1_deadline = time.time() + args.f1_share * train_left
+    train_left = budget - (time.time() - start) - reserve
+    f1_deadline = time.time() + f1_share * train_left
     summary["stages"]["f1"] = train_stage("f1", run / "f1", cfg1, run / "world_train", deadline=f1_deadline,
                                           calibrate=0 if args.f1_steps else cal, min_steps=lo,
-                                          max_steps=args.f1_steps or hi, log=log)
-    f3_deadline = start + budget - args.eval_reserve_s
+                                          max_steps=args.f1_steps or hi, log=log, checkpoints=points)
+    f3_deadline = start + budget - reserve
     f1 = summary["stages"]["f1"]
     estimate = None
     if cal and not args.f3_steps:   # f3's step time and compile from f1's (one compile fewer than calibrating)
         r = prof["f3_over_f1"]
         estimate = (r * f1["s_per_step"], 15.0 + r * f1["first_step_s"])
+    f3_cal = cal if prof.get("f3_calibrate") and not args.f3_steps else 0
     summary["stages"]["f3"] = train_stage("f3", run / "f3", cfg3, run / "world_train", deadline=f3_deadline,
-                                          calibrate=0, estimate=estimate, min_steps=lo,
-                                          max_steps=args.f3_steps or hi, init=run / "f1", log=log)
+                                          calibrate=f3_cal, estimate=estimate, min_steps=lo,
+                                          max_steps=args.f3_steps or hi, init=run / "f1", log=log, checkpoints=points)
 
     # ------------------------------------------------------------ metrics on the unseen world
     t = time.time()
@@ -192,6 +253,10 @@ def main(argv=None):
         else:
             summary[f"{stage}_{task}"] = dict(error=f"exit {code}; see {run / 'stages.log'}")
     summary["stages"]["eval"] = dict(seconds=round(time.time() - t, 1))
+    if points:
+        t = time.time()
+        summary["curve"] = learning_curve(run, first_start, export / "learning_curve.png", log=log)
+        summary["stages"]["curve"] = dict(seconds=round(time.time() - t, 1))
 
     # ------------------------------------------------------------ export
     code = subprocess.call([sys.executable, str(Path(__file__).parent / "ship_model.py"), "--checkpoint", str(run / "f3"),

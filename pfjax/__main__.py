@@ -1,5 +1,3 @@
-import sys
+from pfjax.cli import entry
 
-from pfjax.cli import main
-
-sys.exit(main())
+entry()

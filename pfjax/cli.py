@@ -119,6 +119,21 @@ def main(argv=None) -> int:
             return 130
 
 
+def entry() -> None:
+    """The ``pfjax`` console script: ``main``, and on an interrupt (exit 130) leave at once with
+    ``os._exit``, once the output is flushed. A Ctrl-C during loading, initialisation or compilation
+    leaves XLA's and the loader's threads mid-work, and the interpreter's normal teardown under them
+    crashed natively (SIGSEGV, "pure virtual method called") after the message; nothing is left
+    half-written by then (checkpoints and results files are written whole or not at all)."""
+    import os
+    code = main()
+    if code == 130:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(130)
+    sys.exit(code)
+
+
 def _close_bars() -> None:
     """Finish every open progress bar (each ends its line), so a message printed next has a line of
     its own and no bar is redrawn under it later."""
@@ -155,4 +170,4 @@ def _warnings_as_lines(prog: str):
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

@@ -182,10 +182,11 @@ def run(args) -> int:
     from pfjax.eval.tracking import evaluate_tracking
     sub = tracking_submission(scenes, outputs)
     results_path = out / "results.json"
-    results_path.write_text(json.dumps(sub))
+    from pfjax.outputs import write_text_atomic   # (whole or absent: an interrupt leaves no partial file)
+    write_text_atomic(results_path, json.dumps(sub))
     summary = evaluate_tracking(world, VERSION, "val", results_path)
     public = _jsonable({k: v for k, v in summary.items() if not k.startswith("_")})
-    (out / "metrics_summary.json").write_text(json.dumps(public, indent=2))
+    write_text_atomic(out / "metrics_summary.json", json.dumps(public, indent=2))
     horizon = min(8, cfg.model.fut_len)
     fc = forecasting_metrics(scenes, outputs, horizon=horizon)
     times["eval"] = time.perf_counter() - t0

@@ -29,6 +29,10 @@ def test_train_pftrack_tiny_end_to_end(tmp_path):
         assert json.loads(rows[-1])["step"] == 3
     assert 0.0 <= summary["f1_detection"]["mean_ap"] <= 1.0, summary["f1_detection"]
     assert 0.0 <= summary["f3_tracking"]["amota"] <= 1.0, summary["f3_tracking"]
+    for stage, key in (("f1", "mean_ap"), ("f3", "amota")):   # the learning curve: the kept checkpoint, scored
+        (point,) = summary["curve"][stage]
+        assert point["step"] == 3 and 0.0 <= point[key] <= 1.0 and point["minutes"] > 0, point
+    assert (run / "export" / "learning_curve.png").stat().st_size > 1000
     model = run / "export" / "model"
     assert is_model_dir(model)
     info = read_model_info(model)

@@ -13,7 +13,8 @@ shipped        the model in pfjax/assets/model: cpu_default + SHIPPED_OPTIONS, t
 
 Training stages: ``f1`` / ``f3`` / ``f5`` (cpu_default), ``shipped_f1`` / ``shipped_f3`` (the shipped
 model's recipe), ``gpu_f1`` / ``gpu_f3`` (it on one GPU), ``paper_s_f1`` / ``paper_s_f3``,
-``paper_f_f1`` / ``paper_f_f3`` (frozen backbone), ``tiny_f1`` / ``tiny_f3`` (tests).
+``paper_f_f1`` / ``paper_f_f3`` (frozen backbone), ``speedrun_f1`` / ``speedrun_f3`` (from nothing in a
+wall-clock budget on the CPU box), ``tiny_f1`` / ``tiny_f3`` (tests).
 
 ``get_config("cpu_default:max_age=3,extension=False")`` applies overrides to the config's own
 fields (``name``, ``seed``) or to whichever section has the field (tracker, model, train,
@@ -196,6 +197,30 @@ def shipped() -> Config:
     return shipped_f3().replace(name="shipped")
 
 
+# The speedrun recipe (experiments/train_pftrack.py --profile cpu: from nothing to a tracker in a fixed wall-clock
+# budget on the 2-core CPU box; BENCHMARKS.md "Time to track" keeps or drops each option by its effect at equal
+# wall time): the shipped stages plus the learning-speed options below (pfjax options, off in paper_s / paper_f).
+SPEEDRUN_MODEL = dict(zero_box_init=True, ref_refinement=True, num_queries=300)
+SPEEDRUN_TRAIN = dict(dn_queries=True)
+
+
+def _speedrun_stage(stage_fn, name: str) -> Config:
+    cfg = stage_fn()
+    return cfg.replace(name=name, model=cfg.model.replace(**SPEEDRUN_MODEL),
+                       train=cfg.train.replace(keep_checkpoints=8, **SPEEDRUN_TRAIN))
+
+
+def speedrun_f1() -> Config:
+    """shipped_f1 + SPEEDRUN_MODEL / SPEEDRUN_TRAIN; experiments/train_pftrack.py --profile cpu sets total_steps
+    from the step time it measures."""
+    return _speedrun_stage(shipped_f1, "speedrun_f1")
+
+
+def speedrun_f3() -> Config:
+    """shipped_f3 + SPEEDRUN_MODEL / SPEEDRUN_TRAIN, --init a speedrun_f1 run."""
+    return _speedrun_stage(shipped_f3, "speedrun_f3")
+
+
 def _gpu_stage(stage_fn, name: str, **train) -> Config:
     cfg = stage_fn()
     return cfg.replace(name=name, train=cfg.train.replace(keep_checkpoints=2, **train))
@@ -264,7 +289,7 @@ def paper_f_f3() -> Config:
 
 
 CONFIGS.update(f1=f1, f3=f3, f5=f5, shipped=shipped, shipped_f1=shipped_f1, shipped_f3=shipped_f3, gpu_f1=gpu_f1,
-               gpu_f3=gpu_f3, tiny_f1=tiny_f1, tiny_f3=tiny_f3, paper_s_f1=paper_s_f1, paper_s_f3=paper_s_f3,
+               gpu_f3=gpu_f3, speedrun_f1=speedrun_f1, speedrun_f3=speedrun_f3, tiny_f1=tiny_f1, tiny_f3=tiny_f3, paper_s_f1=paper_s_f1, paper_s_f3=paper_s_f3,
                paper_f_f1=paper_f_f1, paper_f_f3=paper_f_f3)
 
 def override(cfg: Config, **kw) -> Config:

@@ -103,6 +103,13 @@ class ModelConfig(_Replace):
     # query's content starts from the camera features (and aux 2-D outputs) under its reference point.
     point_sampling: bool = False
     point_sampling_layers: bool = False   # ... and again after every decoder layer, under its boxes (DETR3D)
+    # pfjax option, not in PETR / PF-Track (DETR3D's and Deformable DETR's iterative box refinement): each
+    # decoder layer decodes its box around the previous layer's (detached) box centre, and the query position
+    # embedding is re-embedded there; off: every layer decodes around the same input reference point.
+    ref_refinement: bool = False
+    # pfjax option (Deformable DETR's init): the last Linear of the box-regression heads starts at zero, so
+    # every box starts on its reference point (Flax's default init puts it ~10 m away at the CPU default's sizes).
+    zero_box_init: bool = False
     backbone: BackboneConfig = BackboneConfig()
 
     def __post_init__(self):
@@ -152,6 +159,13 @@ class TrainConfig(_Replace):
     warmup_steps: int = 500
     grad_clip: float = 35.0
     # Matching and losses (§6).
+    # pfjax option (DN-DETR / StreamPETR's query denoising; not in PF-Track): per frame every GT box also enters
+    # the decoder as a query at its centre moved by uniform noise of +-(dn_noise * size / 2 + dn_noise_m) in x, y
+    # (z: the relative part), supervised to decode that box (no matching); matched queries cannot see them.
+    dn_queries: bool = False
+    dn_noise: float = 0.4
+    dn_noise_m: float = 1.0
+    dn_weight: float = 1.0             # its loss weight
     fp_tracks: int = 0                 # pfjax option (MOTR's false-positive track insertion, not in the
                                        # released code): per frame the n best-scoring unmatched fresh queries
                                        # become tracks holding no GT, background next frame (pfjax.train.assignment)

@@ -69,9 +69,10 @@ class DecoderLayer(nn.Module):
 
 class PETRDecoder(nn.Module):
     """L decoder layers over all camera tokens; returns every layer's output after the
-    shared final LayerNorm: [L, Q, C]. Reference points are not refined between layers.
-    ``between(i, out_i) -> [Q, C]``, when given, is added to the queries after layer i < L - 1
-    (pfjax's point sampling at each layer's boxes; PETR has none)."""
+    shared final LayerNorm: [L, Q, C]. ``between(i, out_i) -> (add [Q, C] or None, pos [Q, C] or None)``,
+    when given, runs after layer i < L - 1: ``add`` is added to the queries (pfjax's point sampling at each
+    layer's boxes) and ``pos`` replaces the query position embedding (pfjax's reference refinement); PETR
+    has neither. ``self_mask`` [Q, Q] (default: every valid query sees every valid query)."""
     embed_dim: int
     num_heads: int
     ffn_dim: int
@@ -80,8 +81,9 @@ class PETRDecoder(nn.Module):
     eps: float = 1e-6                  # LayerNorm epsilon (model.layer_norm_eps)
 
     @nn.compact
-    def __call__(self, x, query_pos, memory, mem_pos, query_valid, train, between=None):
-        self_mask = jnp.broadcast_to(query_valid[None, :], (x.shape[0], x.shape[0]))
+    def __call__(self, x, query_pos, memory, mem_pos, query_valid, train, between=None, self_mask=None):
+        if self_mask is None:
+            self_mask = jnp.broadcast_to(query_valid[None, :], (x.shape[0], x.shape[0]))
         final_norm = nn.LayerNorm(epsilon=self.eps, name="final_norm")
         outs = []
         for i in range(self.num_layers):
@@ -89,5 +91,7 @@ class PETRDecoder(nn.Module):
                              name=f"layer{i}")(x, query_pos, memory, mem_pos, self_mask, None, train)
             outs.append(final_norm(x))
             if between is not None and i < self.num_layers - 1:
-                x = x + between(i, outs[-1])
+                add, pos = between(i, outs[-1])
+                x = x if add is None else x + add
+                query_pos = query_pos if pos is None else pos
         return jnp.stack(outs)

@@ -38,6 +38,7 @@ class RegHead(nn.Module):
     code_size: int = 10
     layer_norm: bool = False
     eps: float = 1e-6                  # LayerNorm epsilon (model.layer_norm_eps)
+    zero_init: bool = False            # model.zero_box_init: the last Linear starts at zero (boxes on their refs)
 
     @nn.compact
     def __call__(self, x):
@@ -46,7 +47,8 @@ class RegHead(nn.Module):
             if self.layer_norm:
                 x = nn.LayerNorm(epsilon=self.eps, name=f"ln{i}")(x)
             x = nn.relu(x)
-        return nn.Dense(self.code_size, name="out")(x)
+        init = dict(kernel_init=nn.initializers.zeros) if self.zero_init else {}
+        return nn.Dense(self.code_size, name="out", **init)(x)
 
 
 def normalize_centre(xyz, pc_range):

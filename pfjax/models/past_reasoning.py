@@ -85,9 +85,10 @@ class TrackRefinement(nn.Module):
     num_classes: int
     pc_range: tuple
     eps: float = 1e-6                  # LayerNorm epsilon (model.layer_norm_eps)
+    zero_init: bool = False            # model.zero_box_init
 
     @nn.compact
     def __call__(self, feat, decoded_ref):
         logits = ClsHead(self.embed_dim, self.num_classes, self.eps, name="cls")(feat)
-        reg = RegHead(self.embed_dim, layer_norm=True, eps=self.eps, name="reg")(feat)
+        reg = RegHead(self.embed_dim, layer_norm=True, eps=self.eps, zero_init=self.zero_init, name="reg")(feat)
         return logits, decode_box(reg, decoded_ref, self.pc_range)

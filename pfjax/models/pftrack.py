@@ -38,6 +38,8 @@ class FrameOutputs:
     queue_mask: jax.Array       # [Q, H] bool, real history entries
     valid: jax.Array            # [Q] bool, query exists (fresh queries always; slots if live)
     image_logits: jax.Array = None  # [N, h, w, 10 + 1] auxiliary 2-D head (model.aux_2d): class logits, log depth
+    dn_logits: jax.Array = None     # [L, D, 10] denoising queries (training with train.dn_queries), every layer
+    dn_boxes: jax.Array = None      # [L, D, 10]
 
     @property
     def scores(self):
@@ -70,7 +72,7 @@ class PFTrack(nn.Module):
             self.time_pe = TimeEmbedding(C)
         self.decoder = PETRDecoder(C, c.num_heads, c.ffn_dim, c.dropout, c.num_decoder_layers, c.layer_norm_eps)
         self.cls_head = ClsHead(C, c.num_classes, c.layer_norm_eps)
-        self.reg_head = RegHead(C, eps=c.layer_norm_eps)
+        self.reg_head = RegHead(C, eps=c.layer_norm_eps, zero_init=c.zero_box_init)
         if c.query_refinement and c.cross_frame:
             self.cross_frame_attention = CrossFrameAttention(C, c.num_heads, c.ffn_dim, c.dropout,
                                                              c.num_cross_frame_layers, c.reasoning_layers, c.layer_norm_eps)
@@ -78,7 +80,8 @@ class PFTrack(nn.Module):
             self.cross_object_attention = CrossObjectAttention(C, c.num_heads, c.ffn_dim, c.dropout,
                                                                c.num_cross_object_layers, c.reasoning_layers, c.layer_norm_eps)
         if c.track_refinement:
-            self.track_refinement = TrackRefinement(C, c.num_classes, tuple(c.pc_range), c.layer_norm_eps)
+            self.track_refinement = TrackRefinement(C, c.num_classes, tuple(c.pc_range), c.layer_norm_eps,
+                                                    c.zero_box_init)
         if c.aux_2d:
             self.aux_2d_head = Aux2DHead(c.num_classes)
         if c.point_sampling:
@@ -89,9 +92,10 @@ class PFTrack(nn.Module):
                                           c.dropout, c.num_motion_layers, c.fut_len, c.reasoning_layers, c.layer_norm_eps)
 
     def __call__(self, images, lidar2img, track_feat, track_ref, track_queue, track_queue_mask,
-                 track_valid, train=False):
+                 track_valid, train=False, dn_ref=None, dn_valid=None):
         """images uint8 [N, H, W, 3], lidar2img [N, 4, 4]; track_* [K, ...] (sanitised by the
-        caller: dead slots hold zeros) -> dict of FrameOutputs fields."""
+        caller: dead slots hold zeros); training's denoising queries (``train.dn_queries``) dn_ref
+        [D, 3] normalised, dn_valid [D] -> dict of FrameOutputs fields."""
         c = self.cfg
         pc = tuple(c.pc_range)
         M, K, C = c.num_queries, track_feat.shape[0], c.embed_dim
@@ -110,16 +114,36 @@ class PFTrack(nn.Module):
         x = jnp.concatenate([det_x, track_feat], 0)
         ref = jnp.concatenate([self.det_ref, track_ref], 0)
         valid = jnp.concatenate([jnp.ones((M,), bool), track_valid], 0)
-        between = None
+        self_mask = None
+        if dn_ref is not None:   # [M + K matched ; D denoising] queries; the matched ones cannot see the D
+            D = dn_ref.shape[0]
+            x = jnp.concatenate([x, jnp.zeros((D, C), x.dtype)], 0)
+            ref = jnp.concatenate([ref, jax.lax.stop_gradient(dn_ref)], 0)
+            valid = jnp.concatenate([valid, dn_valid], 0)
+            is_dn = jnp.arange(M + K + D) >= M + K
+            self_mask = valid[None, :] & (is_dn[:, None] | ~is_dn[None, :])
         if c.point_sampling:   # features under each query's reference point (and each layer's boxes)
             sample = functools.partial(self.point_sampling, fmap, image_logits, lidar2img)
             x = x + sample(denormalize_centre(ref, pc))
-            if c.point_sampling_layers:
-                def between(i, out):
-                    return sample(decode_box(self.reg_head(out), ref, pc)[:, CENTRE])
-        dec = self.decoder(x, self.query_pe(ref), memory, mem_pos, valid, train, between)   # [L, Q, C]
+        refs = [ref]   # each layer's reference points ([ref] * L without ref_refinement)
+        between = None
+        if c.point_sampling_layers or c.ref_refinement:
+            def between(i, out):
+                box = decode_box(self.reg_head(out), refs[-1], pc)
+                add = sample(box[:, CENTRE]) if c.point_sampling and c.point_sampling_layers else None
+                if not c.ref_refinement:
+                    return add, None
+                refs.append(jax.lax.stop_gradient(box_ref(box, pc)))
+                return add, self.query_pe(refs[-1])
+        dec = self.decoder(x, self.query_pe(ref), memory, mem_pos, valid, train, between, self_mask)   # [L, Q, C]
+        layer_refs = jnp.stack(refs) if c.ref_refinement else ref[None]
         logits = self.cls_head(dec)
-        boxes = decode_box(self.reg_head(dec), ref[None], pc)
+        boxes = decode_box(self.reg_head(dec), layer_refs, pc)
+        dn_logits = dn_boxes = None
+        if dn_ref is not None:
+            dn_logits, dn_boxes = logits[:, M + K:], boxes[:, M + K:]
+            dec, logits, boxes = dec[:, :M + K], logits[:, :M + K], boxes[:, :M + K]
+            ref, valid = ref[:M + K], valid[:M + K]
         decoded = dec[-1]
         decoded_ref = jnp.clip(box_ref(boxes[-1], pc), 0.0, 1.0)
         # Query queue: previous H-1 entries + current (fresh queries: padding).
@@ -156,7 +180,7 @@ class PFTrack(nn.Module):
             motion=motion, decoded_features=decoded, features=f, query_ref=ref,
             refined_ref=jnp.clip(box_ref(r_boxes, pc), 0.0, 1.0), queue_feat=queue,
             queue_mask=queue_mask, valid=valid,
-            image_logits=image_logits)
+            image_logits=image_logits, dn_logits=dn_logits, dn_boxes=dn_boxes)
 
 
 def dummy_track_inputs(cfg):
@@ -186,18 +210,18 @@ def init(rng, cfg):
 
 
 def apply_model(params, cfg, frame, track_feat, track_ref, track_queue, track_queue_mask,
-                track_valid, *, train, rng=None):
+                track_valid, *, train, rng=None, dn_ref=None, dn_valid=None):
     """Raw model call on arrays -> (FrameOutputs, aux)."""
     rngs = {"dropout": fast_key(rng)} if (train and rng is not None) else {}
     out = PFTrack(cfg.model).apply({"params": params}, frame["images"], frame["lidar2img"],
                                    track_feat, track_ref, track_queue, track_queue_mask,
-                                   track_valid, train=train, rngs=rngs)
+                                   track_valid, train=train, rngs=rngs, dn_ref=dn_ref, dn_valid=dn_valid)
     outputs = FrameOutputs(**out)
     aux = dict(num_valid=jnp.sum(outputs.valid))
     return outputs, aux
 
 
-def frame_forward(params, cfg, state, frame, *, train, rng=None):
+def frame_forward(params, cfg, state, frame, *, train, rng=None, dn_ref=None, dn_valid=None):
     """One frame of PF-Track on [M fresh ; K track slots of ``state``] -> (FrameOutputs, aux).
 
     ``state`` is a ``pfjax.tracker.TrackerState`` (read: feat, ref, queue_feat, queue_mask,
@@ -209,4 +233,5 @@ def frame_forward(params, cfg, state, frame, *, train, rng=None):
     ref = jnp.where(live[:, None], state.ref, 0.5)
     queue = jnp.where(live[:, None, None] & state.queue_mask[..., None], state.queue_feat, 0.0)
     qmask = live[:, None] & state.queue_mask
-    return apply_model(params, cfg, frame, feat, ref, queue, qmask, live, train=train, rng=rng)
+    return apply_model(params, cfg, frame, feat, ref, queue, qmask, live, train=train, rng=rng,
+                       dn_ref=dn_ref, dn_valid=dn_valid)

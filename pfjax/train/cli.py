@@ -133,8 +133,15 @@ def run(args) -> int:
         cfg = get_config(args.config)
     except (KeyError, ValueError, TypeError) as e:
         return fail(str(e).strip("'\""))
+    if args.steps is not None and args.steps < 1:
+        return fail(f"--steps must be >= 1 (the global step to stop at), got {args.steps}")
     if not Path(args.dataroot).is_dir():
         return fail(f"dataroot does not exist: {args.dataroot}")
+    from pfjax.outputs import check_output_dir
+    try:   # before the data loads: an unwritable workdir would stop only at the first checkpoint
+        check_output_dir(args.workdir, "--workdir", "workdir")
+    except DatasetError as e:
+        return fail(str(e))
     if args.init is not None and not Path(args.init).exists():
         return fail(f"--init checkpoint does not exist: {args.init}")
     try:

@@ -56,6 +56,23 @@ def _barrier(name: str, timeout_s: int = 3600):
         ocp.multihost.get_barrier_sync_fn()(key=name, timeout_ms=timeout_s * 1000)
 
 
+def _interruptible(fn):
+    """``fn()`` in a worker thread while the main thread waits in Python, so a Ctrl-C is handled at once: a
+    long XLA compile holds the main thread in C++, which defers Python's signal handling until it returns
+    (~50 s for the CPU configs). The KeyboardInterrupt then reaches ``pfjax``'s command line, which exits 130
+    without waiting for the abandoned work (``pfjax.cli.entry``)."""
+    import concurrent.futures
+
+    pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="pfjax-compile")
+    future = pool.submit(fn)
+    pool.shutdown(wait=False)
+    while True:
+        try:
+            return future.result(timeout=0.1)
+        except concurrent.futures.TimeoutError:
+            continue
+
+
 def _metrics_line(m: dict) -> str:
     """The last step's metrics in one line: the loss, its non-zero terms, grad_norm, speed."""
     from pfjax.train.step import LOSS_TERMS
@@ -144,9 +161,9 @@ def train(cfg, *, workdir, dataroot=None, version=None, steps=None, init=None, s
                 params = load_params(init, abstract.params, fill=fresh, log=lambda m: say(f"pfjax train: --init {m}"))
             except DatasetError as e:
                 raise DatasetError(f"--init: {e}") from None
-            state = jax.jit(lambda r, p: S.init_train_state(cfg, r, tx, params=p))(rng, params)
+            state = _interruptible(lambda: jax.jit(lambda r, p: S.init_train_state(cfg, r, tx, params=p))(rng, params))
         else:
-            state = jax.jit(lambda r: S.init_train_state(cfg, r, tx))(rng)
+            state = _interruptible(lambda: jax.jit(lambda r: S.init_train_state(cfg, r, tx))(rng))
         start = 0
     state = S.put_replicated(jax.device_get(state), mesh)
     step_fn = S.make_train_step(cfg, tx, mesh=mesh)
@@ -160,7 +177,12 @@ def train(cfg, *, workdir, dataroot=None, version=None, steps=None, init=None, s
     # ---------------------------------------------------------------- loop
     stop = {"sigint": False}
     old_handler = signal.getsignal(signal.SIGINT)
-    signal.signal(signal.SIGINT, lambda *_: stop.__setitem__("sigint", True))
+
+    def on_sigint(*_):   # acknowledged at once; the loop stops after the step in flight and saves it
+        if not stop["sigint"]:
+            say("pfjax train: Ctrl-C: stopping after the current step (it will be saved)")
+        stop["sigint"] = True
+    signal.signal(signal.SIGINT, on_sigint)
     code, step, m, interrupted = 0, start, {}, False
 
     def next_batch(s):
@@ -173,7 +195,7 @@ def train(cfg, *, workdir, dataroot=None, version=None, steps=None, init=None, s
             f"{t.batch_size})")
         tc = time.perf_counter()
         batch = next_batch(step)
-        step_fn = step_fn.lower(state, batch).compile()
+        step_fn = _interruptible(lambda: step_fn.lower(state, batch).compile())
         # Every process has compiled before any runs the step (its first collectives: see above).
         _barrier("pfjax_train_compiled")
         say(f"pfjax train: compiled in {time.perf_counter() - tc:.1f} s; training from step {step} to {total}")
@@ -185,8 +207,10 @@ def train(cfg, *, workdir, dataroot=None, version=None, steps=None, init=None, s
             tick = time.perf_counter()
             while step < total:
                 batch = next_batch(step) if batch is None else batch
-                state, metrics = step_fn(state, batch)
-                batch = None
+                state, metrics = step_fn(state, batch)   # (dispatched: XLA runs it while the host goes on)
+                # The next batch is built while this step computes (the host's resize / crop / GT packing
+                # took ~0.3 s of a ~1.2 s CPU step when it ran between steps).
+                batch = next_batch(step + 1) if step + 1 < total else None
                 m = {k: float(v) for k, v in jax.device_get(metrics).items()}
                 step += 1
                 now = time.perf_counter()

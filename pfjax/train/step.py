@@ -8,7 +8,7 @@ track state, ``vmap`` over the B clips of a batch, AdamW update, jitted with don
 Per frame the loss is: every decoder layer focal + L1 (per-layer matching of fresh queries,
 tracks keep their GT), the same on the refined outputs (last layer's assignment), and the
 motion L1 on GT per-step displacements (+ the auxiliary 2-D term of pfjax.train.aux2d when
-``model.aux_2d``). Frames are summed, clips averaged. Gradients flow
+``model.aux_2d``, + the denoising queries' term of pfjax.train.denoising when ``train.dn_queries``). Frames are summed, clips averaged. Gradients flow
 across frames through the track features and reference points; the query queue and the
 motion used for propagation are detached.
 """
@@ -22,7 +22,7 @@ from flax import struct
 from pfjax import models
 from pfjax.train import assignment, losses
 
-LOSS_TERMS = ("layers_cls", "layers_l1", "refined_cls", "refined_l1", "motion", "aux_2d")
+LOSS_TERMS = ("layers_cls", "layers_l1", "refined_cls", "refined_l1", "motion", "aux_2d", "dn")
 
 
 @struct.dataclass
@@ -72,11 +72,14 @@ def frame_loss(outputs, live, slot_gt, targets, cfg, lidar2img=None):
     motion = losses.motion_loss(motion=outputs.motion, gt_index=refined_index, gt_boxes=targets["gt_boxes"],
                                 gt_future=targets["gt_future"], gt_future_mask=targets["gt_future_mask"],
                                 query_mask=outputs.valid, weight=t.motion_weight)
-    aux = jnp.zeros((), jnp.float32)
+    aux = dn = jnp.zeros((), jnp.float32)
     if cfg.model.aux_2d and t.aux_2d_weight > 0:
         aux = aux_2d_term(outputs.image_logits, targets, lidar2img, cfg)
+    if outputs.dn_logits is not None:
+        from pfjax.train.denoising import denoising_loss
+        dn = denoising_loss(outputs, targets, cfg)
     terms = dict(layers_cls=per_layer["cls"].sum(), layers_l1=per_layer["l1"].sum(),
-                 refined_cls=refined["cls"], refined_l1=refined["l1"], motion=motion, aux_2d=aux)
+                 refined_cls=refined["cls"], refined_l1=refined["l1"], motion=motion, aux_2d=aux, dn=dn)
     return terms, refined_index, refined["num_pos"]
 
 
@@ -94,8 +97,16 @@ def clip_loss(params, cfg, clip, rng):
         state, slot_gt = carry
         t, frame, targets = xs
         state = propagate(cfg, state, frame)
+        dn = {}
+        if cfg.train.dn_queries:   # noised GT boxes as extra queries (pfjax.train.denoising)
+            from pfjax.train.denoising import denoising_queries
+            tc = cfg.train
+            dn_ref, dn_valid = denoising_queries(targets["gt_boxes"], targets["gt_mask"],
+                                                 jax.random.fold_in(rng, num_frames + t), noise=tc.dn_noise,
+                                                 noise_m=tc.dn_noise_m, pc_range=tuple(cfg.model.pc_range))
+            dn = dict(dn_ref=dn_ref, dn_valid=dn_valid)
         outputs, _ = models.frame_forward(params, cfg, state, frame, train=True,
-                                         rng=jax.random.fold_in(rng, t))
+                                         rng=jax.random.fold_in(rng, t), **dn)
         terms, refined_index, num_pos = frame_loss(outputs, state.live, slot_gt, targets, cfg, frame["lidar2img"])
         num_tracks = state.live.sum()
         state, slot_gt = assignment.next_state(cfg, state, outputs, refined_index, targets["gt_ids"])

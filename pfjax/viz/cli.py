@@ -28,6 +28,8 @@ def add_arguments(parser):
                         help="half-width of the bird's-eye view in metres (default 55)")
     parser.add_argument("--min-score", type=float, default=0.0, help="hide boxes scored below this")
     parser.add_argument("--metrics", default=None, help="metrics_summary.json (pfjax eval --out) for the summary's bars")
+    parser.add_argument("--gt", action="store_true",
+                        help="draw the ground-truth boxes (grey) in the camera views too (always in the bird's-eye view)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -71,10 +73,18 @@ def run(args) -> int:
             metrics = json.loads(open(args.metrics).read())
         except (OSError, json.JSONDecodeError) as e:
             raise DatasetError(f"cannot read metrics: {e}", file=args.metrics) from None
-    scene = load_scene_by_name(args.dataroot, args.version, args.scene, args.split, args.tile_width)
-    mp4, png = render_scene(scene, data, args.out, fps=args.fps, max_frames=args.max_frames,
-                            tile_width=args.tile_width, range_m=args.range_m, min_score=args.min_score,
-                            metrics=metrics, progress=not args.no_progress)
+    from pathlib import Path
+    out = Path(args.out)
+    existed = out.exists()
+    try:
+        scene = load_scene_by_name(args.dataroot, args.version, args.scene, args.split, args.tile_width)
+        mp4, png = render_scene(scene, data, args.out, fps=args.fps, max_frames=args.max_frames,
+                                tile_width=args.tile_width, range_m=args.range_m, min_score=args.min_score,
+                                metrics=metrics, progress=not args.no_progress, gt_cameras=args.gt)
+    except BaseException:   # (an error or Ctrl-C) leave no empty output folder behind
+        if not existed and out.is_dir() and not any(out.iterdir()):
+            out.rmdir()
+        raise
     print(f"wrote {mp4}")
     print(f"wrote {png}")
     return 0

@@ -306,13 +306,54 @@ def _footprint(center, size, yaw):
     return box_corners(center, size, yaw)[..., [0, 1, 5, 4], :2]  # top face: front-left, front-right, back-r, back-l
 
 
+def draw_gt_camera(img, lidar2img, gt, near=NEAR):
+    """Ground-truth boxes (center [G,3], size [G,3], yaw [G]) as thin grey wire frames in one camera (in place)."""
+    corners = box_corners(*gt)
+    m = np.asarray(lidar2img, dtype=np.float64)
+    for k in range(len(corners)):
+        draw_box_camera(img, m, corners[k], GT_COLOR, 1, near)
+    return img
+
+
+def draw_legend(img, tracking: bool, gt: bool, origin=(8, None)):
+    """The BEV's key, bottom-left: ego, ground truth, and for tracking results what colour, tag, trail and
+    forecast mean (detections: colour = class, tag = class)."""
+    rows = [("ego", "ego")]
+    if gt:
+        rows.append(("gt", "ground truth (grey outline)"))
+    if tracking:
+        rows += [("box", "track: colour and tag = track id"), ("trail", "trail: its past positions"),
+                 ("forecast", "forecast: predicted path (dots)")]
+    else:
+        rows.append(("box", "detection: colour and tag = class"))
+    h = img.shape[0]
+    x0 = origin[0]
+    y0 = h - 8 - 15 * len(rows) if origin[1] is None else origin[1]
+    cv2.rectangle(img, (x0 - 4, y0 - 6), (x0 + 218, y0 + 15 * len(rows) - 2), (34, 37, 42), -1)
+    for i, (kind, text) in enumerate(rows):
+        y = y0 + 15 * i + 4
+        if kind == "ego":
+            cv2.rectangle(img, (x0, y - 3), (x0 + 18, y + 3), (235, 235, 235), -1)
+        elif kind == "gt":
+            cv2.rectangle(img, (x0, y - 4), (x0 + 18, y + 4), GT_COLOR, 1, cv2.LINE_AA)
+        elif kind == "box":
+            cv2.rectangle(img, (x0, y - 4), (x0 + 18, y + 4), (80, 200, 255), 2, cv2.LINE_AA)
+        elif kind == "trail":
+            cv2.line(img, (x0, y), (x0 + 18, y), (80, 200, 255), 2, cv2.LINE_AA)
+        else:
+            _dotted(img, np.array([[x0, y], [x0 + 18, y]], float), (80, 200, 255))
+        cv2.putText(img, text, (x0 + 26, y + 4), FONT, 0.36, (215, 215, 215), 1, cv2.LINE_AA)
+    return img
+
+
 def draw_bev(boxes: FrameBoxes, gt=None, trails=None, size=540, range_m=55.0, forward=(1.0, 0.0),
-             title: str | None = None, labels=True):
+             title: str | None = None, labels=True, legend: bool | None = None):
     """Bird's-eye view of one frame (new RGB image).
 
     ``gt``: optional (center [G,3], size [G,3], yaw [G]) drawn faint grey; ``trails``: optional
     {key: ([P, 2] LiDAR-frame xy of past centres, colour)} drawn as polylines; each box's
-    ``forecast`` (when present) is a dotted line from its centre.
+    ``forecast`` (when present) is a dotted line from its centre. ``legend`` (a tracking-results
+    key when True, a detection key when False, none when None) is drawn bottom-left.
     """
     img = np.empty((size, size, 3), np.uint8)
     img[:] = BG_BEV
@@ -357,6 +398,8 @@ def draw_bev(boxes: FrameBoxes, gt=None, trails=None, size=540, range_m=55.0, fo
                     placer.place(_short(text), (p[0] + 6, p[1] - 4), boxes.colors[k], box=False)
     if title:
         cv2.putText(img, title, (8, 18), FONT, 0.45, (230, 230, 230), 1, cv2.LINE_AA)
+    if legend is not None:
+        draw_legend(img, tracking=legend, gt=gt is not None)
     return img
 
 

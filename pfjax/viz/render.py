@@ -37,8 +37,10 @@ def _forward(scene, t):
 class SceneRenderer:
     """Draws frame t of a scene with its result boxes (in every frame's LiDAR frame)."""
 
-    def __init__(self, scene, results, tile_width=480, range_m=55.0, trail=20, min_score=0.0, gt=True):
+    def __init__(self, scene, results, tile_width=480, range_m=55.0, trail=20, min_score=0.0, gt=True,
+                 gt_cameras=False):
         self.scene, self.tile_width, self.range_m, self.trail, self.gt = scene, int(tile_width), range_m, trail, gt
+        self.gt_cameras = gt_cameras   # also draw the ground truth in the camera views
         self.frames = draw.scene_boxes(scene, results, min_score=min_score)
         self.tracking = any(k is not None for f in self.frames for k in f.keys)
 
@@ -61,15 +63,18 @@ class SceneRenderer:
                 out[key] = (transform_points(g2l, np.asarray(pts))[:, :2], cur.colors[k])
         return out
 
-    def bev(self, t, size=None, title=None):
+    def bev(self, t, size=None, title=None, legend=True):
         size = size or 2 * int(round(self.scene.images.shape[2] * self.tile_width / self.scene.images.shape[3]))
         return draw.draw_bev(self.frames[t], gt=_gt(self.scene, t) if self.gt else None, trails=self.trails(t),
-                             size=size, range_m=self.range_m, forward=_forward(self.scene, t), title=title)
+                             size=size, range_m=self.range_m, forward=_forward(self.scene, t), title=title,
+                             legend=self.tracking if legend else None)
 
     def cameras(self, t) -> dict:
         out = {}
         for n, ch in enumerate(self.scene.camera_names):
             img, m = _scaled(self.scene.images[t, n], self.scene.lidar2img[t, n], self.tile_width)
+            if self.gt_cameras:
+                draw.draw_gt_camera(img, m, _gt(self.scene, t))
             out[ch] = draw.draw_camera(img, m, self.frames[t], name=ch)
         return out
 
@@ -80,18 +85,19 @@ class SceneRenderer:
         f = self.frames[t]
         what = f"{len(set(k for k in f.keys if k is not None))} tracks" if self.tracking else f"{len(f)} boxes"
         header = f"{self.scene.name}   frame {t + 1}/{self.scene.num_frames}   t={ts:.1f}s   {what}"
-        return draw.compose_frame(cams, self.bev(t, size=2 * th, title="bird's-eye view (GT grey)"), header,
+        return draw.compose_frame(cams, self.bev(t, size=2 * th, title="bird's-eye view, ego forward up"), header,
                                   tile_wh=(self.tile_width, th))
 
 
 def render_scene(scene, results, out_dir, *, fps: float = 2.0, max_frames: int | None = None, tile_width: int = 480,
                  range_m: float = 55.0, min_score: float = 0.0, metrics: dict | None = None, name: str | None = None,
-                 progress: bool = True, title: str | None = None):
+                 progress: bool = True, title: str | None = None, gt_cameras: bool = False):
     """Write ``out_dir/NAME.mp4`` (6 cameras + BEV per frame) and ``out_dir/NAME.png`` (summary).
 
     ``scene``: a SceneData; ``results``: nuScenes results (global frame) covering all its samples
     (else DatasetError). ``metrics``: optional metrics summary (``pfjax eval --json``'s dict) for
-    the summary's per-class bars. Returns (mp4_path, png_path).
+    the summary's per-class bars; ``gt_cameras``: ground truth in the camera views too (always in the
+    bird's-eye view). Returns (mp4_path, png_path).
     """
     from pfjax.viz.summary import write_summary
     from pfjax.viz.video import write_video
@@ -99,7 +105,8 @@ def render_scene(scene, results, out_dir, *, fps: float = 2.0, max_frames: int |
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     name = name or scene.name
-    r = SceneRenderer(scene, results, tile_width=tile_width, range_m=range_m, min_score=min_score)
+    r = SceneRenderer(scene, results, tile_width=tile_width, range_m=range_m, min_score=min_score,
+                      gt_cameras=gt_cameras)
     T = scene.num_frames if max_frames is None else max(1, min(int(max_frames), scene.num_frames))
     it = range(T)
     if progress:

@@ -8,7 +8,9 @@ import numpy as np
 
 
 def _metric_bars(metrics: dict):
-    """(title, {class: value}, overall text) from a tracking or detection metrics summary, or None."""
+    """(title, {class: value}, overall text, second {class: value} or None) from a tracking or detection metrics
+    summary, or None. Tracking: AMOTA per class and, beside it, RECALL (AMOTA is 0 for every class of a weak
+    tracker, and a panel of zero-length bars reads as empty)."""
     if not isinstance(metrics, dict):
         return None
     lm = metrics.get("label_metrics")
@@ -17,11 +19,12 @@ def _metric_bars(metrics: dict):
                             if isinstance(metrics.get(k), (int, float)))
         if isinstance(metrics.get("ids"), (int, float)):
             overall += f"  IDS {metrics['ids']:.0f}"
-        return "AMOTA per class", dict(lm["amota"]), overall
+        recall = dict(lm["recall"]) if isinstance(lm.get("recall"), dict) else None
+        return "AMOTA (dark) and RECALL (light) per class", dict(lm["amota"]), overall, recall
     if isinstance(metrics.get("mean_dist_aps"), dict):
         overall = "  ".join(f"{lab} {metrics[k]:.3f}" for k, lab in (("mean_ap", "mAP"), ("nd_score", "NDS"))
                             if isinstance(metrics.get(k), (int, float)))
-        return "AP per class", dict(metrics["mean_dist_aps"]), overall
+        return "AP per class", dict(metrics["mean_dist_aps"]), overall, None
     return None
 
 
@@ -46,7 +49,7 @@ def write_summary(path, renderer, num_frames: int, metrics: dict | None = None, 
     top = gs[0, :].subgridspec(1, len(picks), wspace=0.04)
     for i, t in enumerate(picks):
         ax = fig.add_subplot(top[0, i])
-        ax.imshow(renderer.bev(t, size=480))
+        ax.imshow(renderer.bev(t, size=480, legend=i == 0))
         ts = float(scene.timestamp[t] - scene.timestamp[0])
         ax.set_title(f"frame {t + 1}/{scene.num_frames}  t={ts:.1f}s", fontsize=9)
         ax.axis("off")
@@ -62,34 +65,41 @@ def write_summary(path, renderer, num_frames: int, metrics: dict | None = None, 
                 if key in f.keys:
                     col = np.asarray(f.colors[f.keys.index(key)]) / 255
                     break
-            ax.scatter(ts, [row] * len(ts), s=14, color=col, marker="s")
-            ax.plot([min(ts), max(ts)], [row, row], color=col, lw=1, alpha=0.5)
+            ax.scatter([t + 1 for t in ts], [row] * len(ts), s=14, color=col, marker="s")
+            ax.plot([min(ts) + 1, max(ts) + 1], [row, row], color=col, lw=1, alpha=0.5)
         ax.set_ylabel("track (first seen order)")
         ax.set_title(f"track timeline: {len(keys)} ids over {num_frames} frames", fontsize=9)
         ax.set_ylim(-1, max(1, len(keys)))
     else:
         names = sorted({n for f in frames for n in f.names})
         for n in names:
-            ax.plot(range(num_frames), [sum(x == n for x in f.names) for f in frames], label=n,
+            ax.plot(range(1, num_frames + 1), [sum(x == n for x in f.names) for f in frames], label=n,
                     color=np.asarray(class_color(n)) / 255)
         if names:
             ax.legend(fontsize=6, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.18), frameon=False)
         ax.set_ylabel("boxes")
         ax.set_title("boxes per frame by class", fontsize=9)
-    ax.set_xlabel("frame")
-    ax.set_xlim(-0.5, num_frames - 0.5)
+    ax.set_xlabel("frame (numbered from 1, as in the snapshots' titles)")
+    ax.set_xlim(0.5, num_frames + 0.5)
     ax.tick_params(labelsize=7)
     if bars:
-        name, values, overall = bars
+        name, values, overall, second = bars
         ax = fig.add_subplot(gs[1, 1])
         cls = list(values)
-        vals = [float(values[c]) if isinstance(values[c], (int, float)) and not math.isnan(values[c]) else 0.0
-                for c in cls]
-        ax.barh(cls, vals, color=[np.asarray(class_color(c)) / 255 for c in cls])
+
+        def num(v):
+            return float(v) if isinstance(v, (int, float)) and not math.isnan(v) else 0.0
+        vals = [num(values[c]) for c in cls]
+        colors = [np.asarray(class_color(c)) / 255 for c in cls]
+        if second is not None:   # the light bar behind: recall
+            ax.barh(cls, [num(second.get(c)) for c in cls], color=colors, alpha=0.3, height=0.8)
+        ax.barh(cls, vals, color=colors, height=0.45 if second is not None else 0.8)
         for y, (c, v) in enumerate(zip(cls, vals)):
             raw = values[c]
-            ax.text(max(v, 0) + 0.01, y, "nan" if not isinstance(raw, (int, float)) or math.isnan(raw) else f"{v:.3f}",
-                    va="center", fontsize=7)
+            text = "nan" if not isinstance(raw, (int, float)) or math.isnan(raw) else f"{v:.3f}"
+            if second is not None:
+                text += f" / {num(second.get(c)):.2f}"
+            ax.text(max(v, 0) + 0.01, y, text, va="center", fontsize=7)
         ax.set_xlim(min(0.0, min(vals, default=0.0)), max(1.0, max(vals, default=0.0) * 1.1))
         ax.invert_yaxis()
         ax.tick_params(labelsize=7)
