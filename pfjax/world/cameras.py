@@ -44,9 +44,8 @@ def intrinsic(fov_deg: float, resolution: tuple[int, int], principal=(0.0, 0.0))
                      [0.0, 0.0, 1.0]])
 
 
-def make_rig(rng: np.random.Generator, resolution: tuple[int, int], camera_height: float | None = None) -> dict:
-    """Per-log calibration with small mounting jitter (a few mm, a few tenths of a degree);
-    ``camera_height`` (m, the easy tier's option) replaces every camera's mounting height.
+def make_rig(rng: np.random.Generator, resolution: tuple[int, int]) -> dict:
+    """Per-log calibration with small mounting jitter (a few mm, a few tenths of a degree).
 
     Returns channel -> dict(translation [3], rotation quaternion [4], camera_intrinsic
     3x3 list or [], sensor2ego [4, 4]).
@@ -58,8 +57,6 @@ def make_rig(rng: np.random.Generator, resolution: tuple[int, int], camera_heigh
         r = _rot(2, np.radians(yaw) + jit[0]) @ _rot(1, jit[1]) @ _rot(0, jit[2]) @ _CAM_AXES
         q = matrix_to_quaternion(r)
         t = np.asarray(t) + rng.normal(0, 0.005, 3)
-        if camera_height is not None:
-            t[2] += camera_height - RIG[ch][0][2]
         k = intrinsic(fov, resolution, principal=rng.normal(0, 8, 2))
         rig[ch] = dict(translation=t, rotation=q, camera_intrinsic=k, sensor2ego=make_transform(t, q))
     t, yaw = LIDAR

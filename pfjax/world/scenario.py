@@ -47,8 +47,6 @@ class Tier:
     building_height: tuple = (5.0, 25.0)
     building_presence: float = 0.9
     contrast: bool = False             # darker road, brighter sidewalk
-    camera_height: float | None = None  # m above the ground of every camera (None: nuScenes' ~1.5 m); higher
-                                        # spreads the ground-contact rows of far objects (depth per pixel)
 
 
 DIFFICULTY = {
@@ -334,7 +332,7 @@ def build_scene(seed: int, split: str, index: int, name: str, samples: int = 40,
                  ego_xy=np.stack([ex, ey], -1), ego_yaw=eh, category=cats, wlh=wlh,
                  color=np.stack([r[2] for r in agents.rows]), center=center, yaw=yaw,
                  attribute=np.stack([r[6] for r in agents.rows], 1), road=road, map_size=map_size,
-                 rig=make_rig(rng, resolution, tier.camera_height), style=style, annotation_range=tier.annotation_range,
+                 rig=make_rig(rng, resolution), style=style, annotation_range=tier.annotation_range,
                  resolution=(int(resolution[0]), int(resolution[1])), draw_range=draw_range, **occ)
 
 
