@@ -48,7 +48,7 @@ PROFILES = {
                 min_steps=100, max_steps=20000, budget_s=540.0, f3_over_f1=2.5),
     "cpu": dict(configs=("speedrun_f1", "speedrun_f3"), train_scenes=48, samples="40", resolution="640x360", calibrate=15,
                 min_steps=50, max_steps=10 ** 6, budget_s=150 * 60.0, f3_calibrate=True, eval_reserve_s=720.0, curve=6,
-                f1_share=0.7),
+                f1_share=0.7, step_margin=1.3),
     "tiny": dict(configs=("tiny_f1", "tiny_f3"), train_scenes=2, samples="6", resolution="160x90", calibrate=0,
                  min_steps=3, max_steps=3, budget_s=float("inf"), curve=1),
 }
@@ -88,10 +88,12 @@ def step_time(workdir: Path) -> float:
 
 
 def train_stage(name, workdir, config, world, *, deadline, calibrate, min_steps, max_steps, init=None, log=None,
-                estimate=None, checkpoints=0):
+                estimate=None, checkpoints=0, margin=1.0):
     """Size the schedule to the deadline, train to it. The step time comes from ``calibrate`` steps
     in a first process (one compile more), or from ``estimate`` = (s/step, s of load + compile); with
-    neither, ``max_steps`` (None: the config's total_steps) are trained. ``checkpoints`` > 0: that many
+    neither, ``max_steps`` (None: the config's total_steps) are trained. ``margin``: the step time assumed is
+    that many times the calibration's (in the 95-min CPU run of 2026-12-18 the steps after the calibration ran 1.3x slower, so the
+    schedule overran its deadline and stopped before its cosine ended). ``checkpoints`` > 0: that many
     evenly spaced checkpoints are kept (the learning curve's points). -> dict of what happened."""
     t0 = time.time()
     extra = ["--init", init] if init else []
@@ -104,7 +106,7 @@ def train_stage(name, workdir, config, world, *, deadline, calibrate, min_steps,
         pfjax("train", "--config", f"{config}{sep}total_steps={max_steps},log_every=1", "--steps", calibrate, *common,
               deadline=deadline, log=log)
         left = deadline - time.time() - 60.0   # a fresh process: load + compile again (measured in the log)
-        steps = int(min(max(calibrate + left / step_time(workdir), min_steps), max_steps))
+        steps = int(min(max(calibrate + left / (margin * step_time(workdir)), min_steps), max_steps))
     elif estimate is not None:
         left = deadline - time.time() - estimate[1]
         steps = int(min(max(left / estimate[0], min_steps), max_steps))
@@ -225,17 +227,19 @@ def main(argv=None):
     f1_deadline = time.time() + f1_share * train_left
     summary["stages"]["f1"] = train_stage("f1", run / "f1", cfg1, run / "world_train", deadline=f1_deadline,
                                           calibrate=0 if args.f1_steps else cal, min_steps=lo,
-                                          max_steps=args.f1_steps or hi, log=log, checkpoints=points)
+                                          max_steps=args.f1_steps or hi, log=log, checkpoints=points,
+                                          margin=prof.get("step_margin", 1.0))
     f3_deadline = start + budget - reserve
     f1 = summary["stages"]["f1"]
     estimate = None
-    if cal and not args.f3_steps:   # f3's step time and compile from f1's (one compile fewer than calibrating)
+    if cal and not args.f3_steps and not prof.get("f3_calibrate"):   # f3's step time and compile from f1's
         r = prof["f3_over_f1"]
         estimate = (r * f1["s_per_step"], 15.0 + r * f1["first_step_s"])
     f3_cal = cal if prof.get("f3_calibrate") and not args.f3_steps else 0
     summary["stages"]["f3"] = train_stage("f3", run / "f3", cfg3, run / "world_train", deadline=f3_deadline,
                                           calibrate=f3_cal, estimate=estimate, min_steps=lo,
-                                          max_steps=args.f3_steps or hi, init=run / "f1", log=log, checkpoints=points)
+                                          max_steps=args.f3_steps or hi, init=run / "f1", log=log, checkpoints=points,
+                                          margin=prof.get("step_margin", 1.0))
 
     # ------------------------------------------------------------ metrics on the unseen world
     t = time.time()

@@ -185,6 +185,41 @@ def test_unwritable_existing_output_folder(world, read_only):
     assert list(read_only.iterdir()) == []
 
 
+@pytest.mark.parametrize("steps", ["-5", "0"])
+def test_train_bad_steps_stop_before_work(world, tmp_path, capsys, no_work, steps):
+    root, _, _ = world
+    rc = cli.main(["train", "--config", "tiny_f1", "--dataroot", str(root), "--workdir", str(tmp_path / "w"),
+                   "--steps", steps])
+    line = _one_error_line(capsys, "train")
+    assert rc == 2 and f"--steps must be >= 1" in line and steps in line, line
+    assert not (tmp_path / "w").exists()
+
+
+def test_train_unwritable_workdir_stops_before_the_data_loads(world, read_only):
+    prefix = _unprivileged()
+    root, _, _ = world
+    work = read_only / "w"
+    proc = subprocess.run(prefix + [sys.executable, "-m", "pfjax", "train", "--config", "tiny_f1", "--dataroot",
+                                    str(root), "--workdir", str(work), "--no-progress"],
+                          capture_output=True, text=True, timeout=300)
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
+    assert "cannot create the workdir" in lines[0] and "Permission denied" in lines[0] and "field=--workdir" in lines[0]
+    assert "loading" not in proc.stderr and list(read_only.iterdir()) == []
+
+
+def test_viz_error_leaves_no_empty_output_folder(world, tmp_path, capsys):
+    """An error found while drawing (results that lack the scene's samples) leaves no folder behind."""
+    root, names, _ = world
+    partial = tmp_path / "partial.json"
+    partial.write_text(json.dumps({"meta": {"use_camera": True}, "results": {_tokens(root, names[:1])[0]: []}}))
+    out = tmp_path / "viz_out"
+    rc = cli.main(["viz", "--dataroot", str(root), "--results", str(partial), "--scene", names[0],
+                   "--out", str(out), "--no-progress"])
+    assert rc == 2 and "results lack" in capsys.readouterr().err
+    assert not out.exists()
+
+
 def test_output_checks_create_nothing(tmp_path):
     from pfjax.outputs import check_output_dir, check_output_file, write_text_atomic
 

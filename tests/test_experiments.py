@@ -277,3 +277,36 @@ def test_tbd_baselines_tunes_on_one_split_and_scores_another(tiny_world, tmp_pat
     assert "greedy" in md and "CenterPoint" in md and "0.383" in md
     rows = json.loads((tmp_path / "r" / "tbd_baselines.json").read_text())["rows"]
     assert [r["tracker"] for r in rows] == ["greedy"] and rows[0]["threshold"] in (0.0, 0.5)
+
+
+def test_range_errors_splits_a_known_offset_into_radial_and_lateral(tiny_world):
+    """Detections = the GT moved 1 m across the ego ray (sideways, so no box changes its range bin): lateral
+    error 1 m, radial 0, AP 0 at 0.5 m and 1 at 2 m."""
+    import math
+
+    import range_errors
+    from pfjax.eval.gt import Tables
+
+    root, version = tiny_world
+    tables = Tables(root, version)
+    tokens = tables.split_sample_tokens("val")
+    gt = tables.load_gt(tokens, "detection")
+    results = {}
+    for tok in tokens:
+        ego = np.asarray(tables.ego_translation[tok][:2])
+        boxes = []
+        for b in gt[tok]:
+            xy = np.asarray(b.translation[:2])
+            ray = (xy - ego) / max(np.linalg.norm(xy - ego), 1e-6)
+            t = (*(xy + np.array([-ray[1], ray[0]])), b.translation[2])
+            boxes.append(dict(sample_token=tok, translation=[float(v) for v in t], size=list(b.size),
+                              rotation=list(b.rotation), velocity=[0.0, 0.0], detection_name=b.name,
+                              detection_score=1.0, attribute_name=b.attribute_name))
+        results[tok] = boxes
+    rows = range_errors.range_report(tables, {"meta": {"use_camera": True}, "results": results}, "val")
+    scored = [r for r in rows if r["gt"] > 0]
+    assert scored
+    for r in scored:
+        assert abs(r["lateral_m"] - 1.0) < 1e-3 and r["radial_m"] < 1e-3, r
+        assert r["recall_4m"] == 1.0 and r["ap"]["0.5"] == 0.0 and r["ap"]["2.0"] > 0.99, r
+        assert not math.isnan(r["ap"]["4.0"])

@@ -131,4 +131,4 @@ def test_a_training_step_with_every_option_is_finite_and_trains_the_denoising_te
         state, m = step(state, batch)
         losses.append(float(m["dn"]))
     assert all(np.isfinite(losses)) and losses[0] > 0
-    assert optax.global_norm(state.params) > 0
+    assert float(optax.tree.norm(state.params)) > 0

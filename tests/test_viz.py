@@ -190,3 +190,26 @@ def test_viz_bad_scene_or_missing_samples_exit_2(viz_scene, gt_results_file, tmp
     rc = cli.main(base + ["--results", str(partial), "--scene", scene.name])
     err = capsys.readouterr().err
     assert rc == 2 and "lack 1 of" in err and scene.sample_tokens[3] in err
+
+
+def test_gt_in_camera_views_and_the_bev_legend(viz_scene, gt_results_file):
+    """--gt draws the ground truth (grey) into the camera views; the bird's-eye view carries a key in its
+    bottom-left corner naming what a tracking picture shows (ego, ground truth, id colour, trail, forecast)."""
+    from pfjax.viz.render import SceneRenderer
+
+    _, _, scene = viz_scene
+    results = json.loads(gt_results_file.read_text())
+    empty = {tok: [] for tok in scene.sample_tokens}
+    t = 2
+    plain = SceneRenderer(scene, empty, tile_width=TILE).cameras(t)
+    with_gt = SceneRenderer(scene, empty, tile_width=TILE, gt_cameras=True).cameras(t)
+    changed = sum(int((with_gt[c] != plain[c]).any(-1).sum()) for c in plain)
+    assert changed > 50
+    grey = sum(int((with_gt[c] == np.array(draw.GT_COLOR)).all(-1).sum()) for c in plain)
+    assert grey > 20   # the changes are the GT colour's wire frames
+    r = SceneRenderer(scene, results, tile_width=TILE)
+    assert r.tracking
+    with_key, no_key = r.bev(t, size=480), r.bev(t, size=480, legend=False)
+    diff = (with_key != no_key).any(-1)
+    rows, cols = np.nonzero(diff)
+    assert diff.sum() > 500 and rows.min() > 480 - 5 * 15 - 20 and cols.max() < 240   # bottom-left only

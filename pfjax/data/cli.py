@@ -15,7 +15,7 @@ def add_arguments(parser) -> None:
     p = sub.add_parser("check", help="validate a dataset and print its summary",
                        description="Validate a nuScenes-format dataset and summarise it (exit 0 when usable).")
     p.add_argument("--dataroot", required=True, help="folder holding VERSION/*.json and samples/")
-    p.add_argument("--version", required=True, help="table folder, e.g. v1.0-trainval or v1.0-mini")
+    p.add_argument("--version", default="v1.0-trainval", help="table folder under DATAROOT, e.g. v1.0-mini (default v1.0-trainval)")
     p.add_argument("--split", default=None,
                    help="train, val, test, mini_train, mini_val, a key of DATAROOT/VERSION/splits.json or "
                         "DATAROOT/splits.json, or all (default: all scenes); a splits file takes precedence "
