@@ -207,10 +207,8 @@ def train(cfg, *, workdir, dataroot=None, version=None, steps=None, init=None, s
             tick = time.perf_counter()
             while step < total:
                 batch = next_batch(step) if batch is None else batch
-                state, metrics = step_fn(state, batch)   # (dispatched: XLA runs it while the host goes on)
-                # The next batch is built while this step computes (the host's resize / crop / GT packing
-                # took ~0.3 s of a ~1.2 s CPU step when it ran between steps).
-                batch = next_batch(step + 1) if step + 1 < total else None
+                state, metrics = step_fn(state, batch)
+                batch = None
                 m = {k: float(v) for k, v in jax.device_get(metrics).items()}
                 step += 1
                 now = time.perf_counter()
