@@ -161,7 +161,7 @@ def learning_curve(run: Path, first_start: float, png: Path, log=None) -> dict:
     ax.set_ylabel("score on the unseen curve world")
     ax.set_title(f"{run.name}: learning curve")
     ax.grid(alpha=0.3)
-    ax.legend()
+    ax.legend(loc="upper left")
     fig.tight_layout()
     fig.savefig(png, dpi=110)
     plt.close(fig)
