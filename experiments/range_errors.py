@@ -28,7 +28,7 @@ def range_report(tables, results: dict, split: str, bins=BINS, min_score: float 
 
     tokens = tables.split_sample_tokens(split)
     pred = parse_results(results, tokens, "detection", path="results")
-    pred = tables.filter_boxes({t: pred.get(t, []) for t in tokens}, CONFIG["class_range"])
+    pred = tables.filter_boxes(pred, CONFIG["class_range"])
     gt = tables.filter_boxes(tables.load_gt(tokens, "detection"), CONFIG["class_range"])
     rows = []
     for lo, hi in bins:
@@ -68,11 +68,11 @@ def range_report(tables, results: dict, split: str, bins=BINS, min_score: float 
 
 
 def main(argv=None):
+    from pfjax.data.splits import add_dataset_arguments
+
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--results", required=True, help="detection results JSON (pfjax track --task detection --out)")
-    p.add_argument("--dataroot", required=True)
-    p.add_argument("--version", default="v1.0-trainval")
-    p.add_argument("--split", default="val")
+    add_dataset_arguments(p)
     p.add_argument("--min-score", type=float, default=0.2, help="score of a box that counts for the centre error")
     p.add_argument("--json", action="store_true", help="print the rows as JSON")
     args = p.parse_args(argv)

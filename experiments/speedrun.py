@@ -56,14 +56,10 @@ def main(argv=None):
     info = tp.train_stage(stage, run / stage, args.config, args.train, deadline=t0 + 60 * args.minutes,
                           calibrate=args.calibrate, min_steps=args.calibrate + 1, max_steps=10 ** 6, log=log,
                           init=args.init)
-    val = ["--dataroot", args.val, "--version", tp.V, "--split", "val"]
     out = run / f"{task}.json"
-    code, _ = tp.pfjax("track", "--checkpoint", run / stage, *val, "--task", task, "--out", out,
-                       "--no-progress", log=log)
-    code, text = tp.pfjax("eval", *val, "--results", out, "--task", task, "--json", log=log) if code == 0 else (code, "")
+    code, m = tp.score(run / stage, args.val, task, out, log)
     if code:
         raise SystemExit(f"speedrun: track / eval failed (exit {code}); see {run / 'stages.log'}")
-    m = json.loads(text)
     row = dict(config=args.config, init=str(args.init) if args.init else None, minutes=args.minutes,
                steps=info["steps"], s_per_step=info["s_per_step"], first_step_s=info["first_step_s"],
                train_s=info["seconds"], last_loss=info["last_loss"])

@@ -74,6 +74,15 @@ def pfjax(*args, deadline=None, log=None):
     return proc.returncode, out
 
 
+def score(checkpoint, world: Path, task: str, out: Path, log=None):
+    """``pfjax track --task TASK`` of ``checkpoint`` on ``world`` (split val) into ``out``, then ``pfjax eval``
+    -> (exit code, the metrics dict or None)."""
+    where = ["--dataroot", world, "--version", V, "--split", "val"]
+    code, _ = pfjax("track", "--checkpoint", checkpoint, *where, "--task", task, "--out", out, "--no-progress", log=log)
+    code, text = pfjax("eval", *where, "--results", out, "--task", task, "--json", log=log) if code == 0 else (code, "")
+    return code, (json.loads(text) if code == 0 else None)
+
+
 def metrics(workdir: Path) -> list:
     path = workdir / "metrics.jsonl"
     return [json.loads(ln) for ln in path.read_text().splitlines() if ln.strip()] if path.exists() else []
@@ -100,9 +109,9 @@ def train_stage(name, workdir, config, world, *, deadline, calibrate, min_steps,
     common = ["--dataroot", world, "--version", V, "--workdir", workdir, "--no-progress", *extra]
     if (workdir / "done").exists():
         return json.loads((workdir / "done").read_text())
+    sep = "," if ":" in config else ":"   # (config may already carry overrides)
     steps = max_steps   # (None: the config's own total_steps)
     if calibrate:   # (0: no calibration, max_steps at once)
-        sep = "," if ":" in config else ":"
         pfjax("train", "--config", f"{config}{sep}total_steps={max_steps},log_every=1", "--steps", calibrate, *common,
               deadline=deadline, log=log)
         left = deadline - time.time() - 60.0   # a fresh process: load + compile again (measured in the log)
@@ -113,7 +122,7 @@ def train_stage(name, workdir, config, world, *, deadline, calibrate, min_steps,
     if steps is None:
         from pfjax.configs import get_config
         steps = get_config(config).train.total_steps
-    config = f"{config}{',' if ':' in config else ':'}total_steps={steps}"
+    config = f"{config}{sep}total_steps={steps}"
     if checkpoints:
         config += f",checkpoint_every={max(1, steps // checkpoints)},keep_checkpoints={checkpoints + 2}"
     code, _ = pfjax("train", "--config", config, "--steps", steps, *common, deadline=deadline, log=log)
@@ -131,7 +140,6 @@ def learning_curve(run: Path, first_start: float, png: Path, log=None) -> dict:
     draw both against minutes into ``png``. Points are cached in RUNDIR/results/curve/. -> {stage: [points]}."""
     out_dir = run / "results" / "curve"
     out_dir.mkdir(parents=True, exist_ok=True)
-    world = ["--dataroot", run / "world_curve", "--version", V, "--split", "val"]
     curve = {}
     for stage, task, keys in (("f1", "detection", ("mean_ap", "nd_score")), ("f3", "tracking", ("amota", "recall"))):
         ckpt = run / stage / "checkpoints"
@@ -140,13 +148,9 @@ def learning_curve(run: Path, first_start: float, png: Path, log=None) -> dict:
         for step in steps:
             cached = out_dir / f"{stage}_{step}.json"
             if not cached.exists():
-                res = out_dir / f"{stage}_{step}_results.json"
-                code, _ = pfjax("track", "--checkpoint", ckpt / str(step), *world, "--task", task, "--out", res,
-                                "--no-progress", log=log)
-                code, text = pfjax("eval", *world, "--results", res, "--task", task, "--json", log=log) if code == 0 else (code, "")
+                code, m = score(ckpt / str(step), run / "world_curve", task, out_dir / f"{stage}_{step}_results.json", log)
                 if code:
                     continue
-                m = json.loads(text)
                 cached.write_text(json.dumps(dict(step=step, minutes=round(((ckpt / str(step)).stat().st_mtime - first_start) / 60, 2),
                                                   **{k: m[k] for k in keys})) + "\n")
             curve[stage].append(json.loads(cached.read_text()))
@@ -195,6 +199,7 @@ def main(argv=None):
     f1_share = args.f1_share if args.f1_share is not None else prof.get("f1_share", 0.62)
     reserve = args.eval_reserve_s if args.eval_reserve_s is not None else prof.get("eval_reserve_s", 120.0)
     points = prof.get("curve", 0)   # checkpoints per stage scored for the learning curve (0: none)
+    margin = prof.get("step_margin", 1.0)
     if not (run / "started.json").exists():   # the learning curve's clock: the first start of this run
         (run / "started.json").write_text(json.dumps(dict(time=start)) + "\n")
     first_start = json.loads((run / "started.json").read_text())["time"]
@@ -227,8 +232,7 @@ def main(argv=None):
     f1_deadline = time.time() + f1_share * train_left
     summary["stages"]["f1"] = train_stage("f1", run / "f1", cfg1, run / "world_train", deadline=f1_deadline,
                                           calibrate=0 if args.f1_steps else cal, min_steps=lo,
-                                          max_steps=args.f1_steps or hi, log=log, checkpoints=points,
-                                          margin=prof.get("step_margin", 1.0))
+                                          max_steps=args.f1_steps or hi, log=log, checkpoints=points, margin=margin)
     f3_deadline = start + budget - reserve
     f1 = summary["stages"]["f1"]
     estimate = None
@@ -239,20 +243,16 @@ def main(argv=None):
     summary["stages"]["f3"] = train_stage("f3", run / "f3", cfg3, run / "world_train", deadline=f3_deadline,
                                           calibrate=f3_cal, estimate=estimate, min_steps=lo,
                                           max_steps=args.f3_steps or hi, init=run / "f1", log=log, checkpoints=points,
-                                          margin=prof.get("step_margin", 1.0))
+                                          margin=margin)
 
     # ------------------------------------------------------------ metrics on the unseen world
     t = time.time()
     res = run / "results"
     res.mkdir(exist_ok=True)
-    val = ["--dataroot", run / "world_val", "--version", V, "--split", "val"]
     for stage, task, key in (("f1", "detection", ("mean_ap", "nd_score", "label_aps", "tp_errors")),
                              ("f3", "tracking", ("amota", "amotp", "recall", "ids", "label_metrics"))):
-        out = res / f"{stage}_{task}.json"
-        code, _ = pfjax("track", "--checkpoint", run / stage, *val, "--task", task, "--out", out, "--no-progress", log=log)
-        code, text = pfjax("eval", *val, "--results", out, "--task", task, "--json", log=log) if code == 0 else (code, "")
+        code, m = score(run / stage, run / "world_val", task, res / f"{stage}_{task}.json", log)
         if code == 0:
-            m = json.loads(text)
             summary[f"{stage}_{task}"] = {k: m[k] for k in key if k in m}
         else:
             summary[f"{stage}_{task}"] = dict(error=f"exit {code}; see {run / 'stages.log'}")

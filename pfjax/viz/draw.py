@@ -315,7 +315,7 @@ def draw_gt_camera(img, lidar2img, gt, near=NEAR):
     return img
 
 
-def draw_legend(img, tracking: bool, gt: bool, origin=(8, None)):
+def draw_legend(img, tracking: bool, gt: bool):
     """The BEV's key, bottom-left: ego, ground truth, and for tracking results what colour, tag, trail and
     forecast mean (detections: colour = class, tag = class)."""
     rows = [("ego", "ego")]
@@ -326,9 +326,7 @@ def draw_legend(img, tracking: bool, gt: bool, origin=(8, None)):
                  ("forecast", "forecast: predicted path (dots)")]
     else:
         rows.append(("box", "detection: colour and tag = class"))
-    h = img.shape[0]
-    x0 = origin[0]
-    y0 = h - 8 - 15 * len(rows) if origin[1] is None else origin[1]
+    x0, y0 = 8, img.shape[0] - 8 - 15 * len(rows)
     cv2.rectangle(img, (x0 - 4, y0 - 6), (x0 + 218, y0 + 15 * len(rows) - 2), (34, 37, 42), -1)
     for i, (kind, text) in enumerate(rows):
         y = y0 + 15 * i + 4
