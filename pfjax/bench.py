@@ -14,7 +14,7 @@ parameter counts and FLOPs/frame (cost analysis of the lowered step, no executio
 each scene, i.e. total scene-frames/s divided by scenes}), vmap_total_fps ({scenes: total
 scene-frames/s}), peak_rss_mb ({T: MB}), flops_per_frame, matmul_gflops, compile_s, ...
 ``--quick`` (about a minute on a 2-core CPU, compile included), smaller: T=4 scans, one
-timed run each (vmap: no warm-up run), matmul 1024^2, vmap over 2 scenes against the scan
+timed run each (after one warm-up run for vmap), matmul 1024^2, vmap over 2 scenes against the scan
 (vmap over 1 scene is the scan's work: not compiled again), and one compiled scan serves
 three measurements: first thing in the process (nothing else has run yet, as in the full
 run's fresh subprocesses) it streams 16 frames in chunks of 4, the state carried, giving the
@@ -279,8 +279,7 @@ def run(args) -> int:
         comp = tracker.sequence._track_scenes.lower(params, cfg, fs, rng).compile()
         res["vmap_compile_s"][S] = time.perf_counter() - t0
         dfs = jax.device_put(fs)
-        if not quick:  # warm-up run (--quick: the first of its timed runs)
-            jax.block_until_ready(comp(params, dfs, rng))
+        jax.block_until_ready(comp(params, dfs, rng))   # warm-up run (the scan's timing is a warm one too)
         t = _best(lambda: jax.block_until_ready(comp(params, dfs, rng)), reps)
         res["vmap_total_fps"][S] = S * T / t
         res["vmap_fps_per_scene"][S] = T / t

@@ -8,7 +8,10 @@ from __future__ import annotations
 import argparse
 import contextlib
 import importlib
+import os
+import signal
 import sys
+import threading
 import warnings
 
 from pfjax.errors import DatasetError
@@ -82,7 +85,6 @@ def use_compilation_cache() -> None:
     run): ``$PFJAX_COMPILE_CACHE`` or ``~/.cache/pfjax/jax-compile``; ``PFJAX_COMPILE_CACHE=0`` turns it
     off. Set through JAX's environment variables, before any command imports JAX; a
     ``JAX_COMPILATION_CACHE_DIR`` the user set wins."""
-    import os
     folder = os.environ.get("PFJAX_COMPILE_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "pfjax", "jax-compile"))
     if folder in ("0", "", "off"):
         return
@@ -94,12 +96,16 @@ def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     use_compilation_cache()
     command = next((a for a in argv if not a.startswith("-")), None)
-    parser = build_parser(command if command in COMMANDS else None)
+    prog = f"pfjax {command}" if command in COMMANDS else "pfjax"
+    try:   # importing the command's module (and JAX) takes seconds: an interrupt there is a clean exit too
+        parser = build_parser(command if command in COMMANDS else None)
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return 130
     args = parser.parse_args(argv)
     if getattr(args, "_run", None) is None:
         parser.print_help()
         return 2
-    prog = f"pfjax {args.command}"
     with _warnings_as_lines(prog):
         try:
             return int(args._run(args) or 0)
@@ -119,18 +125,79 @@ def main(argv=None) -> int:
             return 130
 
 
+# Seconds between a Ctrl-C and a forced exit when the command has not ended by itself (an interrupt that
+# Python could not deliver, or cleanup that hangs). Training's step loop takes SIGINT itself (it stops after
+# the step in flight and saves it), so no timer runs there.
+INTERRUPT_GRACE_S = 4.0
+
+
+def _leave(prog: str) -> None:
+    from pfjax.interrupt import run_cleanups
+    run_cleanups()
+    _close_bars()
+    print(f"{prog}: interrupted", file=sys.stderr, flush=True)
+    sys.stdout.flush()
+    os._exit(130)
+
+
+def _on_sigint(prog: str):
+    """The SIGINT handler of every command: a KeyboardInterrupt where the command is (its own handling
+    cleans up and ``main`` returns 130), a forced exit ``INTERRUPT_GRACE_S`` later if it has not ended by
+    then, and a forced exit at once on a second Ctrl-C or inside an import (forced exits run the
+    ``pfjax.interrupt`` cleanups first)."""
+    state = {"count": 0}
+
+    def handler(signum, frame):
+        state["count"] += 1
+        if state["count"] > 1 or _importing(frame):
+            _leave(prog)
+        timer = threading.Timer(INTERRUPT_GRACE_S, _leave, args=(prog,))
+        timer.daemon = True
+        timer.start()
+        raise KeyboardInterrupt
+    return handler
+
+
+def _importing(frame) -> bool:
+    """Whether the interrupted code runs inside an import: a KeyboardInterrupt raised there can meet a native
+    module's initialisation (jaxlib's aborts the process), so the interrupt leaves at once instead."""
+    while frame is not None:
+        if frame.f_code.co_filename.startswith("<frozen importlib"):
+            return True
+        frame = frame.f_back
+    return False
+
+
+def _unraisable(prog: str, default):
+    """A KeyboardInterrupt raised where Python cannot propagate it (inside a garbage-collector callback, such
+    as XLA's, or a destructor) is printed and dropped by default, and the command ran on to its end: leave
+    at once instead."""
+    def hook(info):
+        if isinstance(info.exc_value, KeyboardInterrupt):
+            _leave(prog)
+        default(info)
+    return hook
+
+
 def entry() -> None:
-    """The ``pfjax`` console script: ``main``, and on an interrupt (exit 130) leave at once with
-    ``os._exit``, once the output is flushed. A Ctrl-C during loading, initialisation or compilation
-    leaves XLA's and the loader's threads mid-work, and the interpreter's normal teardown under them
-    crashed natively (SIGSEGV, "pure virtual method called") after the message; nothing is left
-    half-written by then (checkpoints and results files are written whole or not at all)."""
-    import os
+    """The ``pfjax`` console script: ``main`` under the command's SIGINT handler (``_on_sigint``), and on an
+    interrupt (exit 130) leave at once with ``os._exit``, once the output is flushed. A Ctrl-C during
+    loading, initialisation or compilation leaves XLA's and the loader's threads mid-work, and the
+    interpreter's normal teardown under them crashed natively (SIGSEGV, "pure virtual method called")
+    after the message; nothing is left half-written by then (checkpoints and results files are written
+    whole or not at all)."""
+    command = next((a for a in sys.argv[1:] if not a.startswith("-")), None)
+    prog = f"pfjax {command}" if command in COMMANDS else "pfjax"
+    signal.signal(signal.SIGINT, _on_sigint(prog))
+    sys.unraisablehook = _unraisable(prog, sys.unraisablehook)
     code = main()
     if code == 130:
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(130)
+    # The work is done: a Ctrl-C during the interpreter's teardown (which restores the default handler, so the
+    # signal would kill the process with no message) changes nothing now.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     sys.exit(code)
 
 

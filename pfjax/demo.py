@@ -55,6 +55,8 @@ def add_arguments(p):
     p.add_argument("--tile-width", type=int, default=480, help="width of each camera tile in the video (default 480)")
     p.add_argument("--checkpoint", default=None, help="another model: shipped-format folder or training workdir")
     p.add_argument("--config", default=None, help="config override (default: the model's; ':field=value' edits it)")
+    p.add_argument("--rerun", type=Path, default=None, metavar="OUT.rrd",
+                   help='also write a Rerun recording of the tracked scenes (pip install -e ".[rerun]")')
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
@@ -121,6 +123,11 @@ def run(args) -> int:
     from pfjax.outputs import check_output_dir
 
     check_output_dir(args.out)  # before any work: a file, or a folder this user cannot write, stops here
+    if args.rerun:   # the extra and the file, before any work
+        from pfjax.outputs import check_output_file
+        from pfjax.viz.rerun import import_rerun
+        import_rerun()
+        check_output_file(args.rerun, option="--rerun")
     from pfjax.models.export import is_model_dir
     from pfjax.models.load import ENV, model_dir
 
@@ -140,6 +147,15 @@ def run(args) -> int:
     times = {}
     t_all = time.perf_counter()
     prepare_out(out)
+    from pfjax.interrupt import on_interrupt
+
+    def record_interrupt():   # the record says so (it said "running"); the command line exits 130
+        (out / MARKER).write_text(json.dumps(dict(status="interrupted", interrupted=time.strftime("%Y-%m-%d %H:%M:%S"))) + "\n")
+    with on_interrupt(record_interrupt):
+        return _run(args, out, times, t_all, progress)
+
+
+def _run(args, out: Path, times: dict, t_all: float, progress: bool) -> int:
     world = out / "world"
 
     # ---------------------------------------------------------------- world
@@ -202,6 +218,12 @@ def run(args) -> int:
         drawn.append(render_scene(shown, viz_results, out / "viz", metrics=summary, tile_width=args.tile_width,
                                   progress=progress, title=f"pfjax demo: {scene.name}, {cfg.name} model"))
     times["draw"] = time.perf_counter() - t0
+    if args.rerun:
+        t0 = time.perf_counter()
+        from pfjax.viz.rerun import write_recording
+        shown = [load_scene_by_name(world, VERSION, sc.name, "val", 10 ** 5, lidar_points=400_000) for sc in scenes]
+        write_recording(args.rerun, shown, viz_results, lidar=[sc.lidar_points for sc in shown])
+        times["rerun"] = time.perf_counter() - t0
     total = time.perf_counter() - t_all
 
     # ---------------------------------------------------------------- report
@@ -210,7 +232,8 @@ def run(args) -> int:
     print(f"tracked {len(scenes)} scene(s), {frames} frames, {n_boxes} boxes ({cfg.name} model, "
           f"{frames / times['track']:.1f} frames/s incl. compile)")
     if overflow:
-        print(f"warning: {overflow} scene(s) had more births than free track slots (num_slots={cfg.tracker.num_slots})")
+        from pfjax.tracker.run import overflow_warning
+        print(f"warning: {overflow_warning(overflow, cfg.tracker.num_slots)}")
     print()
     print(report.tracking_table(dict(summary, label_metrics={m: summary["label_metrics"][m] for m in SHOWN}),
                                 footer=False))
@@ -227,6 +250,8 @@ def run(args) -> int:
             ("results", str(results_path)), ("metrics", str(out / "metrics_summary.json"))]
     for mp4, png in drawn:
         rows += [("video", str(mp4)), ("summary", str(png))]
+    if args.rerun:
+        rows.append(("rerun", str(args.rerun)))
     for k, v in rows:
         print(f"  {k:<8} {v}")
     print()

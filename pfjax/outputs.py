@@ -83,14 +83,17 @@ def write_text_atomic(path, text: str) -> Path:
     """Write ``text`` to ``path`` through a temporary file in the same folder and a rename."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    from pfjax.interrupt import on_interrupt
+
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # as open() would make it (mkstemp makes 0600)
-        os.replace(tmp, path)
+        with on_interrupt(lambda: Path(tmp).unlink(missing_ok=True)):   # (also when the interrupt forces an exit)
+            with os.fdopen(fd, "w") as f:
+                f.write(text)
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(tmp, 0o666 & ~umask)  # as open() would make it (mkstemp makes 0600)
+            os.replace(tmp, path)
     except BaseException:
         try:
             os.unlink(tmp)

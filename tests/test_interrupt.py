@@ -90,3 +90,76 @@ def test_track_interrupted_leaves_no_results_file(tiny_world, tmp_path):
     assert code == 130, err[-3000:]
     assert not any(w in err for w in CRASH_WORDS), err[-3000:]
     assert not out.exists() and not list(tmp_path.glob(".results.json.*"))
+
+
+def _empty_submission(root, version, path):
+    import json
+
+    from pfjax.eval.export import META
+    from pfjax.eval.gt import Tables
+
+    tokens = Tables(root, version).split_sample_tokens("val")
+    path.write_text(json.dumps(dict(meta=META, results={t: [] for t in tokens})))
+    return path
+
+
+def _commands(root, version, tmp):
+    """Each command of the issue with arguments that do real work on the tiny world."""
+    import json
+
+    results = _empty_submission(root, version, tmp / "empty.json")
+    scene = json.loads((root / "splits.json").read_text())["val"][0]
+    data = ["--dataroot", root, "--version", version]
+    return {
+        "world": (["world", "--out", tmp / "w", "--scenes", 1, "--val-scenes", 1, "--samples", 6, "--resolution",
+                   "200x112", "--quiet"], tmp / "w"),
+        "track": (["track", "--config", "tiny", "--init", "random", *data, "--split", "val", "--out", tmp / "r.json",
+                   "--no-progress"], tmp / "r.json"),
+        "eval": (["eval", *data, "--split", "val", "--results", results, "--task", "tracking", "--out", tmp / "e"],
+                 tmp / "e"),
+        "viz": (["viz", *data, "--results", results, "--scene", scene, "--out", tmp / "v", "--no-progress"], tmp / "v"),
+        "demo": (["demo", "--out", tmp / "d", "--scenes", 1, "--samples", 4, "--no-progress"], tmp / "d"),
+        "train": (["train", "--config", "tiny_f1", *data, "--workdir", tmp / "t", "--steps", 400, "--no-progress"],
+                  tmp / "t"),
+    }
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("command", ["world", "track", "eval", "viz", "demo", "train"])
+def test_interrupted_in_its_first_seconds(tiny_world, tmp_path, command):
+    """SIGINT 0.2 / 0.5 / 1 / 2 s after the start: the command ends within 5 s (exit 130; 0 when it had just
+    finished, or for train after saving the step), prints no traceback, and leaves nothing half-written."""
+    root, version = tiny_world
+    for delay in (0.2, 0.5, 1.0, 2.0):
+        tmp = tmp_path / f"at{delay}"
+        tmp.mkdir()
+        args, out = _commands(root, version, tmp)[command]
+        proc = _start(args)
+        time.sleep(delay)
+        finished = proc.poll() is not None
+        sent = time.time()
+        proc.send_signal(signal.SIGINT)
+        try:
+            _, err = proc.communicate(timeout=60)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            raise AssertionError(f"{command} at {delay} s: still running 60 s after SIGINT")
+        took = time.time() - sent
+        where = f"{command} at {delay} s: exit {proc.returncode} after {took:.1f} s\n{err[-2000:]}"
+        assert not any(w in err for w in CRASH_WORDS + ("Exception ignored",)), where
+        if finished:
+            assert proc.returncode == 0, where
+            continue
+        assert took < 5.0, where
+        # 0: it had just finished its work (the signal fell in its exit) or, for train, saved the step
+        assert proc.returncode in (0, 130), where
+        if proc.returncode == 130:
+            if command == "track":
+                assert not out.exists() and not list(tmp.glob(".r.json.*")), where
+            if command == "world":
+                assert not out.exists(), where        # the half-written world is removed
+            if command == "viz":
+                assert not out.exists() or not list(out.glob("*.mp4")), where
+            if command == "demo" and (out / "pfjax-demo.json").exists():
+                import json
+                assert json.loads((out / "pfjax-demo.json").read_text())["status"] == "interrupted", where

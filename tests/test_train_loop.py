@@ -94,9 +94,11 @@ def test_sigkill_during_checkpoint_save_resumes_from_last_complete(env, tiny_wor
     p = _train(env, root, tmp_path, check=False, env2=dict(env, PFJAX_TEST_SIGKILL_IN_SAVE="6"))
     assert p.returncode == -signal.SIGKILL, p.stderr[-2000:]
     ck = tmp_path / "checkpoints"
-    assert sorted(int(d.name) for d in ck.iterdir() if d.name.isdigit()) == [2, 4]   # 6 never completed
+    done = sorted(int(d.name) for d in ck.iterdir() if d.name.isdigit())
+    # 6 never completed; 4 is there unless it fell while 2 was still being written (asynchronous saves skip it)
+    assert done in ([2, 4], [2]), done
     q = _train(env, root, tmp_path)
-    assert "resuming from step 4" in q.stderr
+    assert f"resuming from step {done[-1]}" in q.stderr
     _assert_params_close(_params(tmp_path)[1], _params(reference)[1])
 
 
@@ -247,3 +249,20 @@ def test_cli_errors_exit_2_with_one_line(env, tiny_world, reference, tmp_path, c
     assert len(errors) == 1, p.stderr[-2000:]
     assert "Traceback" not in p.stderr
 
+
+
+@pytest.mark.slow
+def test_tensorboard_events_hold_the_loss_of_every_logged_step(learned):
+    """pfjax train writes its scalars as TensorBoard events beside metrics.jsonl (tensorboardX, the optional
+    extra); TensorBoard's own reader finds the loss of every logged step, and the learning rate."""
+    pytest.importorskip("tensorboardX")
+    reader = pytest.importorskip("tensorboard.backend.event_processing.event_accumulator")
+    workdir, codes, _ = learned
+    acc = reader.EventAccumulator(str(workdir / "tensorboard"), size_guidance={reader.SCALARS: 0})
+    acc.Reload()
+    events = {e.step: e.value for e in acc.Scalars("loss")}
+    lines = [json.loads(ln) for ln in (workdir / "metrics.jsonl").read_text().splitlines()]
+    assert len(lines) == codes["total"] and set(events) == {m["step"] for m in lines}
+    for m in lines:
+        assert events[m["step"]] == pytest.approx(m["loss"], rel=1e-6)
+    assert {"lr", "grad_norm", "s_per_step", "refined_cls"} <= set(acc.Tags()["scalars"])

@@ -14,7 +14,8 @@ shipped        the model in pfjax/assets/model: cpu_default + SHIPPED_OPTIONS, t
 Training stages: ``f1`` / ``f3`` / ``f5`` (cpu_default), ``shipped_f1`` / ``shipped_f3`` (the shipped
 model's recipe), ``gpu_f1`` / ``gpu_f3`` (it on one GPU), ``paper_s_f1`` / ``paper_s_f3``,
 ``paper_f_f1`` / ``paper_f_f3`` (frozen backbone), ``speedrun_f1`` / ``speedrun_f3`` (from nothing in a
-wall-clock budget on the CPU box), ``tiny_f1`` / ``tiny_f3`` (tests).
+wall-clock budget on the CPU box), ``centre_f1`` / ``centre_f3`` (the speedrun stages with the centre head and
+image proposals), ``tiny_f1`` / ``tiny_f3`` (tests).
 
 ``get_config("cpu_default:max_age=3,extension=False")`` applies overrides to the config's own
 fields (``name``, ``seed``) or to whichever section has the field (tracker, model, train,
@@ -221,6 +222,23 @@ def speedrun_f3() -> Config:
     return _speedrun_stage(shipped_f3, "speedrun_f3")
 
 
+# Depth first (docs/METHOD.md §9): the centre head replaces the aux 2-D head (targets every visible object owns,
+# dense LiDAR depth) and places most fresh queries (image proposals); speedrun_f1 otherwise.
+CENTRE_MODEL = dict(aux_2d=False, centre_head=True, num_proposals=250)
+
+
+def centre_f1() -> Config:
+    """speedrun_f1 + CENTRE_MODEL: 300 fresh queries, 250 of them placed by the centre head each frame."""
+    cfg = speedrun_f1()
+    return cfg.replace(name="centre_f1", model=cfg.model.replace(**CENTRE_MODEL))
+
+
+def centre_f3() -> Config:
+    """speedrun_f3 + CENTRE_MODEL, --init a centre_f1 run."""
+    cfg = speedrun_f3()
+    return cfg.replace(name="centre_f3", model=cfg.model.replace(**CENTRE_MODEL))
+
+
 def _gpu_stage(stage_fn, name: str, **train) -> Config:
     cfg = stage_fn()
     return cfg.replace(name=name, train=cfg.train.replace(keep_checkpoints=2, **train))
@@ -289,7 +307,7 @@ def paper_f_f3() -> Config:
 
 
 CONFIGS.update(f1=f1, f3=f3, f5=f5, shipped=shipped, shipped_f1=shipped_f1, shipped_f3=shipped_f3, gpu_f1=gpu_f1,
-               gpu_f3=gpu_f3, speedrun_f1=speedrun_f1, speedrun_f3=speedrun_f3, tiny_f1=tiny_f1, tiny_f3=tiny_f3, paper_s_f1=paper_s_f1, paper_s_f3=paper_s_f3,
+               gpu_f3=gpu_f3, speedrun_f1=speedrun_f1, speedrun_f3=speedrun_f3, centre_f1=centre_f1, centre_f3=centre_f3, tiny_f1=tiny_f1, tiny_f3=tiny_f3, paper_s_f1=paper_s_f1, paper_s_f3=paper_s_f3,
                paper_f_f1=paper_f_f1, paper_f_f3=paper_f_f3)
 
 def override(cfg: Config, **kw) -> Config:

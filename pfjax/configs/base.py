@@ -110,6 +110,17 @@ class ModelConfig(_Replace):
     # pfjax option (Deformable DETR's init): the last Linear of the box-regression heads starts at zero, so
     # every box starts on its reference point (Flax's default init puts it ~10 m away at the CPU default's sizes).
     zero_box_init: bool = False
+    # pfjax option, not in PF-Track (pfjax.models.centre_head; CenterNet / FCOS3D centre targets, BEVDepth's
+    # LiDAR-trained camera-aware depth): a dense image head at stride centre_stride with centre_owners slots per
+    # location, each owned by an object whose projected centre falls there (class, centre depth, offset, size,
+    # yaw, velocity), plus the surface depth of every location; replaces aux_2d's head as point sampling's read-out.
+    centre_head: bool = False
+    centre_stride: int = 8             # 8 or 16
+    centre_owners: int = 2             # A slots per location (nearest owner first)
+    # pfjax option (MV2D / Far3D image proposals, DINO's query selection): the last num_proposals of the
+    # num_queries fresh queries take their reference points from the centre head's top-scoring slots of the
+    # frame, lifted to 3-D by its depth and offset (needs centre_head); the rest stay learned.
+    num_proposals: int = 0
     backbone: BackboneConfig = BackboneConfig()
 
     def __post_init__(self):
@@ -120,6 +131,13 @@ class ModelConfig(_Replace):
         if self.reasoning_layers == "released" and self.motion_dim not in (0, self.embed_dim):
             raise ValueError(f"config field motion_dim={self.motion_dim!r}: reasoning_layers='released' has no "
                              f"motion input projection (use 0 or embed_dim={self.embed_dim})")
+        if self.centre_head and self.aux_2d:
+            raise ValueError("config fields centre_head=True and aux_2d=True: the centre head replaces the aux 2-D head")
+        if self.centre_head and self.centre_stride not in (4, 8, 16):
+            raise ValueError(f"config field centre_stride={self.centre_stride!r}: use 4, 8 or 16")
+        if self.num_proposals and not (self.centre_head and 0 < self.num_proposals <= self.num_queries):
+            raise ValueError(f"config field num_proposals={self.num_proposals!r}: needs centre_head=True and at most "
+                             f"num_queries={self.num_queries}")
         if self.stride != 16:   # every backbone here ends at C4 / stride 16; another value would misplace the PE grid
             raise ValueError(f"config field stride={self.stride!r}: the backbones output stride-16 maps only")
 
@@ -178,6 +196,9 @@ class TrainConfig(_Replace):
     focal_gamma: float = 2.0
     motion_weight: float = 0.5         # lambda_f
     aux_2d_weight: float = 1.0         # auxiliary 2-D loss (only with model.aux_2d)
+    centre_weight: float = 1.0         # centre head's class + box loss (only with model.centre_head)
+    depth_weight: float = 1.0          # its dense LiDAR depth loss (only with model.centre_head)
+    lidar_points: int = 12288          # LIDAR_TOP points per frame the loader reads for it (evenly subsampled)
     # Augmentation, one per clip (§6).
     resize_range: tuple = (1.0, 1.0)   # random scale of the loader's image before the crop
     gridmask_prob: float = 0.0         # GridMask probability (paper 0.7)

@@ -50,6 +50,8 @@ class LoaderConfig:
     cache_dir: str | None = None        # None: $PFJAX_CACHE_DIR or ~/.cache/pfjax/images
     mmap: bool = True                   # cached images come back as read-only memory maps
     num_workers: int | None = None      # image decoding threads; None: min(8, cpus)
+    lidar_points: int = 0               # P: LIDAR_TOP keyframe points per frame (evenly subsampled, NaN-padded)
+                                        # for dense depth targets; 0: the sweeps are not read
 
     def __post_init__(self):
         w, h = self.final_size
@@ -61,6 +63,8 @@ class LoaderConfig:
             raise ValueError(f"need gt_capacity >= 1 and future_len >= 0, got {self.gt_capacity}, {self.future_len}")
         if not self.cameras:
             raise ValueError("cameras must name at least one channel")
+        if self.lidar_points < 0:
+            raise ValueError(f"lidar_points must be >= 0, got {self.lidar_points}")
 
     def preprocess_key(self) -> dict:
         return dict(final_size=list(self.final_size), resize_scale=self.resize_scale, method="pil-draft+cv2-area/linear")
@@ -75,7 +79,8 @@ def loader_config(cfg, *, training: bool = False, **kw) -> LoaderConfig:
     s = max(cfg.train.resize_range) if training else 1.0
     base = dict(final_size=(int(round(w * s)), int(round(h * s))), cameras=tuple(CAMERAS[: m.num_cameras]))
     if training:
-        base.update(gt_capacity=cfg.train.gt_capacity, future_len=m.fut_len)
+        base.update(gt_capacity=cfg.train.gt_capacity, future_len=m.fut_len,
+                    lidar_points=cfg.train.lidar_points if m.centre_head and cfg.train.depth_weight > 0 else 0)
     return LoaderConfig(**{**base, **kw})
 
 
@@ -121,12 +126,19 @@ def load_scene(tables: Tables, scene: dict, cfg: LoaderConfig, cache: ImageCache
     l2g = np.zeros((T, 4, 4))
     lidar2img = np.zeros((T, N, 4, 4))
     jobs = []
+    points = np.full((T, cfg.lidar_points, 3), np.nan, np.float32)
     for t, sample in enumerate(samples):
         sds = keyframe_sample_data(tables, sample, (LIDAR,) + tuple(cfg.cameras))
         lid = sds[LIDAR]
         l_cs = _checked(tables, "calibrated_sensor", lid["calibrated_sensor_token"], lid, f_cs)
         l_ep = _checked(tables, "ego_pose", lid["ego_pose_token"], lid, f_ep)
         l2g[t] = lidar_to_global(l_cs, l_ep)
+        if cfg.lidar_points:
+            xyz = lidar_sweep(V.safe_path(tables.root, lid["filename"], tables.file("sample_data"), lid["token"]),
+                              tables.file("sample_data"), lid["token"], lid["filename"])
+            keep = np.linspace(0, len(xyz) - 1, cfg.lidar_points).astype(int) if len(xyz) > cfg.lidar_points else slice(None)
+            xyz = xyz[keep]
+            points[t, :len(xyz)] = xyz
         for n, ch in enumerate(cfg.cameras):
             sd = sds[ch]
             cs = _checked(tables, "calibrated_sensor", sd["calibrated_sensor_token"], sd, f_cs, camera=True)
@@ -143,7 +155,9 @@ def load_scene(tables: Tables, scene: dict, cfg: LoaderConfig, cache: ImageCache
     images = _images(tables, scene, jobs, cfg, cache).reshape(T, N, cfg.final_size[1], cfg.final_size[0], 3)
     if gt["dropped"]:
         warnings.warn(f"scene {scene['name']}: {gt['dropped']} GT boxes beyond gt_capacity={G} dropped "
-                      "(farthest first)", stacklevel=3)
+                      f"(farthest first): a frame held more boxes than the {G} slots training matches against, so "
+                      f"the farthest are neither targets nor scored in training; raise it with "
+                      f"--config NAME:gt_capacity=N (128 holds every box of a synthetic frame in range)", stacklevel=3)
     return SceneData(
         name=scene["name"], token=scene["token"], sample_tokens=[s["token"] for s in samples],
         camera_names=tuple(cfg.cameras), images=images, lidar2img=lidar2img.astype(np.float32), l2g=l2g,
@@ -151,7 +165,23 @@ def load_scene(tables: Tables, scene: dict, cfg: LoaderConfig, cache: ImageCache
         gt_boxes=gt["boxes"], gt_labels=gt["labels"], gt_ids=gt["ids"], gt_mask=gt["mask"],
         gt_future=gt["future"], gt_future_mask=gt["future_mask"], gt_visibility=gt["visibility"],
         gt_num_lidar_pts=gt["lidar_pts"], gt_num_radar_pts=gt["radar_pts"], gt_tokens=gt["tokens"],
-        instance_tokens=gt["instances"], gt_velocity_valid=gt["velocity_valid"], gt_dropped=gt["dropped"])
+        instance_tokens=gt["instances"], gt_velocity_valid=gt["velocity_valid"], gt_dropped=gt["dropped"],
+        lidar_points=points if cfg.lidar_points else None)
+
+
+def lidar_sweep(path, file: str, token: str, filename: str) -> np.ndarray:
+    """A nuScenes ``.pcd.bin`` sweep (float32 x, y, z, intensity, ring per point, LiDAR frame) -> [P, 3]
+    float32 x, y, z; a missing or truncated file is one DatasetError naming it."""
+    try:
+        raw = np.fromfile(path, dtype=np.float32)
+    except OSError as e:
+        raise DatasetError(f"cannot read LiDAR sweep ({e.strerror})", file=file, token=token, field="filename",
+                           value=filename) from None
+    if raw.size % 5:
+        raise DatasetError(f"LiDAR sweep of {raw.size} floats is not whole points of 5 (x, y, z, intensity, ring)",
+                           file=file, token=token, field="filename", value=filename)
+    xyz = raw.reshape(-1, 5)[:, :3]
+    return xyz[np.isfinite(xyz).all(1)]
 
 
 def _checked(tables: Tables, table: str, token: str, sd: dict, file: str, camera: bool = False) -> dict:

@@ -36,6 +36,8 @@ class SceneData:
     # Appended by the loader (data/): defaults keep older constructors working.
     gt_velocity_valid: np.ndarray | None = None  # [T, G] bool, devkit box_velocity was finite (else velocity 0)
     gt_dropped: int = 0            # GT boxes left out because a frame had more than G (the farthest go)
+    lidar_points: np.ndarray | None = None  # [T, P, 3] float32 LIDAR_TOP keyframe points (LiDAR frame), NaN padding;
+                                            # only when LoaderConfig.lidar_points > 0 (dense depth targets)
 
     @property
     def num_frames(self) -> int:

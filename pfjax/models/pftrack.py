@@ -14,9 +14,10 @@ from flax import struct
 
 from pfjax.jit import fast_key
 from pfjax.models.backbone import make_backbone, normalize_images
+from pfjax.models.centre_head import CentreHead, lift_proposals, read_out
 from pfjax.models.decoder import PETRDecoder
 from pfjax.models.future_reasoning import MotionHead
-from pfjax.models.heads import CENTRE, Aux2DHead, ClsHead, RegHead, box_ref, decode_box, denormalize_centre
+from pfjax.models.heads import CENTRE, Aux2DHead, ClsHead, RegHead, box_ref, decode_box, denormalize_centre, normalize_centre
 from pfjax.models.past_reasoning import CrossFrameAttention, CrossObjectAttention, TrackRefinement
 from pfjax.models.petr import MultiviewEmbedding, PositionEmbedding3D, QueryPositionEmbedding, TimeEmbedding
 from pfjax.models.point_sampling import PointSampling
@@ -38,6 +39,8 @@ class FrameOutputs:
     queue_mask: jax.Array       # [Q, H] bool, real history entries
     valid: jax.Array            # [Q] bool, query exists (fresh queries always; slots if live)
     image_logits: jax.Array = None  # [N, h, w, 10 + 1] auxiliary 2-D head (model.aux_2d): class logits, log depth
+                                    # (with model.centre_head: its read-out, per-class max over slots, surface depth)
+    centre_out: jax.Array = None    # [N, h', w', A * 20 + 1] centre head (model.centre_head, pfjax.models.centre_head)
     dn_logits: jax.Array = None     # [L, D, 10] denoising queries (training with train.dn_queries), every layer
     dn_boxes: jax.Array = None      # [L, D, 10]
 
@@ -64,7 +67,7 @@ class PFTrack(nn.Module):
         if c.multiview_pe:
             self.multiview_embedding = MultiviewEmbedding(C)
         self.query_pe = QueryPositionEmbedding(C)
-        self.det_ref = self.param("det_ref", nn.initializers.uniform(1.0), (c.num_queries, 3))
+        self.det_ref = self.param("det_ref", nn.initializers.uniform(1.0), (c.num_queries - c.num_proposals, 3))
         if c.query_feat == "learned":   # the released tracker's query_feat_embedding (zero-initialised)
             self.det_feat = self.param("det_feat", nn.initializers.zeros, (c.num_queries, C))
         released = c.reasoning_layers == "released"
@@ -84,8 +87,10 @@ class PFTrack(nn.Module):
                                                     c.zero_box_init)
         if c.aux_2d:
             self.aux_2d_head = Aux2DHead(c.num_classes)
+        if c.centre_head:
+            self.centre_head = CentreHead(c.centre_owners, stride=c.centre_stride)
         if c.point_sampling:
-            self.point_sampling = PointSampling(C, c.stride)
+            self.point_sampling = PointSampling(C, c.stride, aux_stride=c.centre_stride if c.centre_head else 0)
         if c.prediction:
             md = c.motion_dim or C
             self.motion_head = MotionHead(md, max(1, min(c.num_heads, md // 8)), c.motion_ffn_dim or c.ffn_dim,
@@ -105,14 +110,21 @@ class PFTrack(nn.Module):
         mem_pos = self.position_embedding(lidar2img.astype(jnp.float32), h, w)
         if c.multiview_pe:
             mem_pos = mem_pos + self.multiview_embedding(n, h, w)
-        image_logits = None
+        image_logits = centre_out = None
         if c.aux_2d:   # [N, h, w, 10 + 1]
             image_logits = self.aux_2d_head(fmap)
+        if c.centre_head:   # [N, h', w', A * 20 + 1]; its read-out replaces the aux 2-D head's for point sampling
+            centre_out = self.centre_head(fmap, lidar2img)
+            image_logits = read_out(centre_out, c.centre_owners)
         memory, mem_pos = fmap.reshape(n * h * w, C), mem_pos.reshape(n * h * w, C)
         # Queries: [M fresh ; K track slots].
         det_x = self.det_feat.astype(fmap.dtype) if c.query_feat == "learned" else jnp.zeros((M, C), fmap.dtype)
         x = jnp.concatenate([det_x, track_feat], 0)
-        ref = jnp.concatenate([self.det_ref, track_ref], 0)
+        det_ref = self.det_ref
+        if c.num_proposals:   # fresh queries placed on the centre head's best slots of this frame
+            props = lift_proposals(centre_out, lidar2img, k=c.num_proposals, stride=c.centre_stride, owners=c.centre_owners)
+            det_ref = jnp.concatenate([det_ref, jnp.clip(normalize_centre(props["centre"], pc), 0.0, 1.0)], 0)
+        ref = jnp.concatenate([det_ref, track_ref], 0)
         valid = jnp.concatenate([jnp.ones((M,), bool), track_valid], 0)
         self_mask = None
         if dn_ref is not None:   # [M + K matched ; D denoising] queries; the matched ones cannot see the D
@@ -180,7 +192,8 @@ class PFTrack(nn.Module):
             motion=motion, decoded_features=decoded, features=f, query_ref=ref,
             refined_ref=jnp.clip(box_ref(r_boxes, pc), 0.0, 1.0), queue_feat=queue,
             queue_mask=queue_mask, valid=valid,
-            image_logits=image_logits, dn_logits=dn_logits, dn_boxes=dn_boxes)
+            image_logits=image_logits, centre_out=centre_out,
+            dn_logits=dn_logits, dn_boxes=dn_boxes)
 
 
 def dummy_track_inputs(cfg):

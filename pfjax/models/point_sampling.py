@@ -51,6 +51,7 @@ class PointSampling(nn.Module):
     embed_dim: int
     stride: int
     depth_min: float = 0.5
+    aux_stride: int = 0                # stride of image_logits' grid (0: the fmap's)
 
     @nn.compact
     def __call__(self, fmap, image_logits, lidar2img, ref_xyz):
@@ -61,7 +62,7 @@ class PointSampling(nn.Module):
         logd = jnp.log(jnp.maximum(d, self.depth_min))[..., None]                   # [N, Q, 1]
         parts = [feat, logd]
         if image_logits is not None:
-            aux, _ = bilinear(jax.lax.stop_gradient(image_logits), uv, self.stride)
+            aux, _ = bilinear(jax.lax.stop_gradient(image_logits), uv, self.aux_stride or self.stride)
             parts.append(aux.at[..., -1:].add(-logd))                               # logits, depth gap
         h = nn.relu(nn.Dense(self.embed_dim, name="fc1")(jnp.concatenate(parts, -1)))
         h = nn.Dense(self.embed_dim, name="fc2")(h)                                 # [N, Q, C]

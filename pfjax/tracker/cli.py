@@ -51,7 +51,7 @@ def run(args) -> int:
     from pfjax.outputs import check_output_file, write_text_atomic
     from pfjax.data import loader_config
     from pfjax.models.load import load_model
-    from pfjax.tracker.run import detect_scene, run_scene
+    from pfjax.tracker.run import detect_scene, overflow_warning, run_scene
 
     # Everything the user named is checked before any work: the output, then the data, then the model.
     out_path = check_output_file(args.out)
@@ -82,8 +82,7 @@ def run(args) -> int:
     write_text_atomic(out_path, json.dumps(sub))
     dt = time.time() - t0
     if overflow:
-        print(f"pfjax track: warning: {overflow} scene(s) had more births than free track slots "
-              f"(num_slots={cfg.tracker.num_slots}); the lowest-scoring were dropped", file=sys.stderr)
+        print(f"pfjax track: warning: {overflow_warning(overflow, cfg.tracker.num_slots)}", file=sys.stderr)
     n_boxes = sum(len(v) for v in sub["results"].values())
     print(f"pfjax track: {len(scenes)} scenes, {frames_total} frames, {n_boxes} boxes in {dt:.1f} s "
           f"({frames_total / max(dt, 1e-9):.1f} frames/s incl. compile) -> {out_path}", file=sys.stderr)

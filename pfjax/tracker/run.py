@@ -8,6 +8,14 @@
 from __future__ import annotations
 
 
+def overflow_warning(scenes: int, num_slots: int) -> str:
+    """What the slot-overflow flag of ``run_scene`` means, for the user who sees it."""
+    return (f"{scenes} scene(s) had more births than free track slots (num_slots={num_slots}): in some frame the model "
+            f"wanted to start more new tracks than there were free slots, and the lowest-scoring candidates were not "
+            f"started (living tracks are unaffected). A detector that fires on much of the background does this; "
+            f"to keep them, give more slots (--config NAME:num_slots=N) or start fewer (a higher record_threshold)")
+
+
 def _chunks(frames, bucket: int):
     """(number of real frames, frames) per chunk of ``bucket`` frames; the last chunk is padded by
     repeating the scene's last frame, so every chunk has one shape (one compile for all scenes)."""

@@ -25,9 +25,10 @@ from pfjax.train.losses import sigmoid_focal_loss
 MIN_DEPTH = 0.5
 
 
-def aux_2d_targets(*, gt_boxes, gt_labels, gt_mask, lidar2img, h: int, w: int, stride: int):
+def aux_2d_targets(*, gt_boxes, gt_labels, gt_mask, lidar2img, h: int, w: int, stride: int, owner: bool = False):
     """gt_boxes [G, 10] box code, gt_labels [G], gt_mask [G] (boxes to draw), lidar2img [N, 4, 4]
-    -> (labels [N, h, w] int32, -1 background; depth [N, h, w] metres, 0 background)."""
+    -> (labels [N, h, w] int32, -1 background; depth [N, h, w] metres, 0 background)
+    (+ with ``owner``: [N, h, w] int32 the GT index each token names, -1 background)."""
     box = decode_boxes(gt_boxes, xp=jnp)
     corners = box_corners(box["center"], box["size_wlh"], box["yaw"], xp=jnp)        # [G, 8, 3]
     uv, dep = project_points(lidar2img[:, None], corners[None], xp=jnp)               # [N, G, 8, 2], [N, G, 8]
@@ -44,6 +45,8 @@ def aux_2d_targets(*, gt_boxes, gt_labels, gt_mask, lidar2img, h: int, w: int, s
     fg = inside.any(-1)
     labels = jnp.where(fg, gt_labels[front], -1).astype(jnp.int32)
     depth = jnp.where(fg, jnp.take_along_axis(d, front[..., None], -1)[..., 0], 0.0)
+    if owner:
+        return labels, depth, jnp.where(fg, front, -1).astype(jnp.int32)
     return labels, depth
 
 

@@ -1,10 +1,12 @@
 """Orbax checkpoints of the training state: ``params``, ``train`` (optimiser state, step,
 rng) and ``meta`` (JSON) items per step under ``WORKDIR/checkpoints/<step>``.
 
-Saves are synchronous and atomic (orbax writes a temporary directory and renames it when
-complete), so a run killed at any moment -- also in the middle of a save -- leaves the
-last complete checkpoint as ``latest_step()``; incomplete temporaries are cleaned up on
-the next start. The last ``keep`` checkpoints are kept.
+Saves are asynchronous and atomic: ``save`` copies the state to host memory (the training step
+donates its buffers, so orbax must not read them later) and returns; orbax writes a temporary
+directory in a background thread and renames it when complete (``wait=True`` and ``close`` wait for
+it; a save due while the previous one is still being written is skipped, so saving never holds the loop). A run killed at any moment -- also in the middle of a save -- leaves the
+last complete checkpoint as ``latest_step()``; incomplete temporaries are cleaned up on the next
+start. The last ``keep`` checkpoints are kept. ``asynchronous=False`` writes before returning.
 
 Multi-process (``jax.distributed``): every process makes the same calls; orbax writes each
 checkpoint once for all of them (process 0 the metadata and the final rename, each process
@@ -21,6 +23,7 @@ import time
 from pathlib import Path
 
 import jax
+import numpy as np
 import orbax.checkpoint as ocp
 
 from pfjax.errors import DatasetError
@@ -42,11 +45,13 @@ def _kill_when_temporary_appears(directory: Path):
 
 
 class Checkpoints:
-    def __init__(self, directory, *, keep: int = 3):
+    def __init__(self, directory, *, keep: int = 3, asynchronous: bool = True):
         self.directory = Path(directory).absolute()
+        self.asynchronous = asynchronous and jax.process_count() == 1   # host copies are whole arrays: one process
         self.manager = ocp.CheckpointManager(
             self.directory, item_names=("params", "train", "meta"),
-            options=ocp.CheckpointManagerOptions(max_to_keep=keep, create=True, enable_async_checkpointing=False,
+            options=ocp.CheckpointManagerOptions(max_to_keep=keep, create=True,
+                                                 enable_async_checkpointing=self.asynchronous,
                                                  cleanup_tmp_directories=True))
         # orbax cleans old temporaries in a background thread that close() does not join; a run
         # that exits at once (a bad --init) then races interpreter shutdown and prints a traceback.
@@ -56,17 +61,29 @@ class Checkpoints:
     def latest_step(self):
         return self.manager.latest_step()
 
-    def save(self, state, meta: dict) -> int:
+    def save(self, state, meta: dict, *, wait: bool = False) -> int | None:
+        """Save ``state`` as its step; returns the step. Asynchronous unless ``wait`` (then complete on return).
+        A save asked for while the previous one is still being written is skipped (returns None) unless
+        ``wait``: saving never holds the step loop (the next due save is taken instead)."""
         step = int(jax.device_get(state.step))
         if step in set(self.manager.all_steps()):
+            if wait:
+                self.manager.wait_until_finished()
             return step
+        kill = os.environ.get("PFJAX_TEST_SIGKILL_IN_SAVE") == str(step)
+        if self.asynchronous and not (wait or kill) and self.manager.is_saving_in_progress():
+            return None
         items = _state_items(state)
-        if os.environ.get("PFJAX_TEST_SIGKILL_IN_SAVE") == str(step):
+        if self.asynchronous:   # a copy the next (donating) step cannot overwrite while orbax writes it
+            items = jax.tree.map(lambda x: np.array(x, copy=True), jax.device_get(items))
+        if kill:
+            self.manager.wait_until_finished()   # (the test's kill lands in this save, not in an earlier one)
             _kill_when_temporary_appears(self.directory)
         self.manager.save(step, args=ocp.args.Composite(
             params=ocp.args.StandardSave(items["params"]), train=ocp.args.StandardSave(items["train"]),
             meta=ocp.args.JsonSave(dict(meta, step=step))), force=True)
-        self.manager.wait_until_finished()
+        if wait or not self.asynchronous:
+            self.manager.wait_until_finished()
         return step
 
     def restore(self, abstract_state, step=None):
@@ -84,4 +101,5 @@ class Checkpoints:
         return abstract_state.replace(params=out["params"], step=t["step"], opt_state=t["opt_state"], rng=t["rng"])
 
     def close(self):
+        self.manager.wait_until_finished()
         self.manager.close()

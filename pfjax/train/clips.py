@@ -13,7 +13,8 @@ run sees exactly the batches an uninterrupted run would::
 
 A clip (one element of the batch) is the dict ``{"frames": {images [L,N,H,W,3] uint8,
 lidar2img [L,N,4,4], prev2cur [L,4,4], timestamp [L]}, "targets": {gt_boxes [L,G,10],
-gt_labels [L,G], gt_ids [L,G], gt_mask [L,G], gt_future [L,G,F,2], gt_future_mask [L,G,F], gt_num_lidar_pts [L,G]}}``.
+gt_labels [L,G], gt_ids [L,G], gt_mask [L,G], gt_future [L,G,F,2], gt_future_mask [L,G,F], gt_num_lidar_pts [L,G]
+(, lidar_points [L,P,3] when the scenes were loaded with LiDAR points)}}``.
 """
 from __future__ import annotations
 
@@ -151,6 +152,8 @@ class ClipSampler:
             targets[k] = x
         # gt_boxes keep NaN (e.g. unknown velocity): the loss leaves those entries unsupervised.
         targets["gt_future"] = np.nan_to_num(targets["gt_future"]).astype(np.float32)
+        if getattr(sc, "lidar_points", None) is not None:   # dense depth targets (model.centre_head)
+            targets["lidar_points"] = sc.lidar_points[frames]
         return {"frames": {"images": images, "lidar2img": lidar2img, "prev2cur": prev2cur, "timestamp": ts},
                 "targets": targets}
 

@@ -14,6 +14,7 @@ import jax
 import numpy as np
 
 from pfjax.errors import DatasetError
+from pfjax.train.events import EXTRA as EVENTS_EXTRA, ScalarEvents
 
 
 def make_sampler(cfg, scenes):
@@ -175,14 +176,6 @@ def train(cfg, *, workdir, dataroot=None, version=None, steps=None, init=None, s
         metrics_path.write_text("".join(ln + "\n" for ln in keep))
 
     # ---------------------------------------------------------------- loop
-    stop = {"sigint": False}
-    old_handler = signal.getsignal(signal.SIGINT)
-
-    def on_sigint(*_):   # acknowledged at once; the loop stops after the step in flight and saves it
-        if not stop["sigint"]:
-            say("pfjax train: Ctrl-C: stopping after the current step (it will be saved)")
-        stop["sigint"] = True
-    signal.signal(signal.SIGINT, on_sigint)
     code, step, m, interrupted = 0, start, {}, False
 
     def next_batch(s):
@@ -202,6 +195,21 @@ def train(cfg, *, workdir, dataroot=None, version=None, steps=None, init=None, s
         if progress and lead:
             from tqdm import tqdm
             bar = tqdm(total=total, initial=step, desc=f"train {cfg.name}", unit="step", dynamic_ncols=True)
+    # Until here a Ctrl-C is a KeyboardInterrupt (nothing new to save: exit 130 at once, even mid-compile);
+    # from here on it stops the loop after the step in flight, which is saved.
+    stop = {"sigint": False}
+    old_handler = signal.getsignal(signal.SIGINT)
+
+    def on_sigint(*_):   # acknowledged at once
+        if not stop["sigint"]:
+            say("pfjax train: Ctrl-C: stopping after the current step (it will be saved)")
+        stop["sigint"] = True
+    signal.signal(signal.SIGINT, on_sigint)
+    events = ScalarEvents(workdir, enabled=lead)   # TensorBoard scalars beside metrics.jsonl (optional extra)
+    if lead and step < total:
+        say(f"pfjax train: TensorBoard events in {events.folder}" if events.active else
+            f"pfjax train: no TensorBoard events (tensorboardX not installed: {EVENTS_EXTRA}); metrics.jsonl only")
+    lr_at = optim.schedule(lr=t.lr, warmup_steps=t.warmup_steps, total_steps=t.total_steps)
     try:
         with open(metrics_path, "a") if lead else open(os.devnull, "w") as mf:
             tick = time.perf_counter()
@@ -222,8 +230,10 @@ def train(cfg, *, workdir, dataroot=None, version=None, steps=None, init=None, s
                 m.update(s_per_step=dt, clips_per_s=t.batch_size / dt)
                 if step % t.log_every == 0 or step == total:
                     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB on Linux
-                    mf.write(json.dumps(dict(step=step, **m, peak_rss_mb=rss)) + "\n")
+                    line = dict(step=step, **m, lr=float(lr_at(step - 1)), peak_rss_mb=rss)
+                    mf.write(json.dumps(line) + "\n")
                     mf.flush()
+                    events.write(step, line)
                 if bar is not None:
                     bar.update(1)
                     bar.set_postfix(loss=f"{m['loss']:.3f}", clips_s=f"{t.batch_size / dt:.2f}")
@@ -234,7 +244,7 @@ def train(cfg, *, workdir, dataroot=None, version=None, steps=None, init=None, s
                     ckpts.save(state, meta)
                     tick = time.perf_counter()
         if code == 0:
-            saved = ckpts.save(state, meta)
+            saved = ckpts.save(state, meta, wait=True)
             what = "interrupted; saved" if interrupted else "finished; saved"
             if bar is not None:
                 bar.close()
@@ -244,5 +254,6 @@ def train(cfg, *, workdir, dataroot=None, version=None, steps=None, init=None, s
         if bar is not None:
             bar.close()
         signal.signal(signal.SIGINT, old_handler)
+        events.close()
         ckpts.close()
     return code

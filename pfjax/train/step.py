@@ -8,7 +8,7 @@ track state, ``vmap`` over the B clips of a batch, AdamW update, jitted with don
 Per frame the loss is: every decoder layer focal + L1 (per-layer matching of fresh queries,
 tracks keep their GT), the same on the refined outputs (last layer's assignment), and the
 motion L1 on GT per-step displacements (+ the auxiliary 2-D term of pfjax.train.aux2d when
-``model.aux_2d``, + the denoising queries' term of pfjax.train.denoising when ``train.dn_queries``). Frames are summed, clips averaged. Gradients flow
+``model.aux_2d``, + the centre head's terms of pfjax.train.centre_targets when ``model.centre_head``, + the denoising queries' term of pfjax.train.denoising when ``train.dn_queries``). Frames are summed, clips averaged. Gradients flow
 across frames through the track features and reference points; the query queue and the
 motion used for propagation are detached.
 """
@@ -22,7 +22,7 @@ from flax import struct
 from pfjax import models
 from pfjax.train import assignment, losses
 
-LOSS_TERMS = ("layers_cls", "layers_l1", "refined_cls", "refined_l1", "motion", "aux_2d", "dn")
+LOSS_TERMS = ("layers_cls", "layers_l1", "refined_cls", "refined_l1", "motion", "aux_2d", "centre_head", "lidar_depth", "dn")
 
 
 @struct.dataclass
@@ -54,6 +54,19 @@ def aux_2d_term(image_logits, targets, lidar2img, cfg):
     return t.aux_2d_weight * aux_2d_loss(image_logits, labels, depth, alpha=t.focal_alpha, gamma=t.focal_gamma)
 
 
+def centre_term(centre_out, targets, lidar2img, cfg):
+    """The weighted centre-head terms of one frame (pfjax.train.centre_targets; GT seen by a sensor own slots,
+    dense depth from ``targets["lidar_points"]`` when the batch has them)."""
+    from pfjax.train.centre_targets import centre_loss
+
+    t, m = cfg.train, cfg.model
+    terms = centre_loss(centre_out, gt_boxes=targets["gt_boxes"], gt_labels=targets["gt_labels"],
+                        gt_mask=targets["gt_mask"] & (targets["gt_num_lidar_pts"] > 0), lidar2img=lidar2img,
+                        points=targets.get("lidar_points"), stride=m.centre_stride, owners=m.centre_owners,
+                        alpha=t.focal_alpha, gamma=t.focal_gamma)
+    return dict(centre_head=t.centre_weight * terms["centre"], lidar_depth=t.depth_weight * terms["depth"])
+
+
 def frame_loss(outputs, live, slot_gt, targets, cfg, lidar2img=None):
     """One frame -> (dict of loss terms, refined_index [Q], num_pos). ``lidar2img`` [N, 4, 4] is
     needed only for the auxiliary 2-D term (``model.aux_2d``)."""
@@ -75,11 +88,14 @@ def frame_loss(outputs, live, slot_gt, targets, cfg, lidar2img=None):
     aux = dn = jnp.zeros((), jnp.float32)
     if cfg.model.aux_2d and t.aux_2d_weight > 0:
         aux = aux_2d_term(outputs.image_logits, targets, lidar2img, cfg)
+    centre = dict(centre_head=jnp.zeros((), jnp.float32), lidar_depth=jnp.zeros((), jnp.float32))
+    if cfg.model.centre_head:
+        centre = centre_term(outputs.centre_out, targets, lidar2img, cfg)
     if outputs.dn_logits is not None:
         from pfjax.train.denoising import denoising_loss
         dn = denoising_loss(outputs, targets, cfg)
     terms = dict(layers_cls=per_layer["cls"].sum(), layers_l1=per_layer["l1"].sum(),
-                 refined_cls=refined["cls"], refined_l1=refined["l1"], motion=motion, aux_2d=aux, dn=dn)
+                 refined_cls=refined["cls"], refined_l1=refined["l1"], motion=motion, aux_2d=aux, dn=dn, **centre)
     return terms, refined_index, refined["num_pos"]
 
 

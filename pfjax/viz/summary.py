@@ -81,6 +81,8 @@ def write_summary(path, renderer, num_frames: int, metrics: dict | None = None, 
         ax.set_title("boxes per frame by class", fontsize=9)
     ax.set_xlabel("frame (numbered from 1, as in the snapshots' titles)")
     ax.set_xlim(0.5, num_frames + 0.5)
+    from matplotlib.ticker import MaxNLocator
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))   # frames are whole numbers
     ax.tick_params(labelsize=7)
     if bars:
         name, values, overall, second = bars

@@ -40,16 +40,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args) -> int:
+    import shutil
     import sys
+    from pathlib import Path
 
+    from pfjax.interrupt import on_interrupt
     from pfjax.outputs import check_output_dir
     from pfjax.world.generate import generate
 
     check_output_dir(args.out)  # before any work
+    out = Path(args.out)
+    fresh = not out.exists() or not any(out.iterdir())
+    def remove():   # a half-written world is no dataset: remove it (when the folder was ours)
+        if fresh and out.is_dir():
+            shutil.rmtree(out, ignore_errors=True)
     try:
-        summary = generate(args.out, scenes=args.scenes, val_scenes=args.val_scenes, samples=args.samples,
-                           seed=args.seed, resolution=args.resolution, difficulty=args.difficulty,
-                           progress=not (args.quiet or args.json), workers=args.workers)
+        with on_interrupt(remove):
+            summary = generate(args.out, scenes=args.scenes, val_scenes=args.val_scenes, samples=args.samples,
+                               seed=args.seed, resolution=args.resolution, difficulty=args.difficulty,
+                               progress=not (args.quiet or args.json), workers=args.workers)
     except ValueError as e:
         print(f"pfjax world: error: {e}", file=sys.stderr)
         return 2

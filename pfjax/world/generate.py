@@ -3,8 +3,9 @@
     summary = pfjax.world.generate("worlds/w", scenes=4, val_scenes=2, samples=40)
 
 Layout: ``v1.0-trainval/*.json`` (the 13 tables), ``samples/CAM_*/*.jpg``,
-``samples/LIDAR_TOP/*.pcd.bin`` (small placeholder clouds: 64 ground points, 5 float32
-each, loadable by the devkit's ``LidarPointCloud.from_file``), ``maps/<token>.png`` (the
+``samples/LIDAR_TOP/*.pcd.bin`` (the keyframe sweep of a simulated 32-beam LiDAR,
+pfjax.world.lidar: x, y, z, intensity, ring as float32, as nuScenes stores it and the devkit's
+``LidarPointCloud.from_file`` reads it), ``maps/<token>.png`` (the
 drivable area, 0.1 m/pixel, one per log), ``splits.json`` and ``pfjax_world.json`` (the
 generator arguments, used by ``render_ids`` to rebuild a scene).
 """
@@ -22,14 +23,12 @@ from pfjax.classes import CAMERAS
 from pfjax.world import render as RD
 from pfjax.world import road as R
 from pfjax.world import tables as TB
+from pfjax.world.lidar import lidar_sweep
 from pfjax.world.scenario import DIFFICULTY, build_scene
 
 VERSION = "v1.0-trainval"
 DEFAULT_RESOLUTION = (640, 360)
 _SPLITS = json.loads((Path(__file__).parent / "nuscenes_splits.json").read_text())
-_PLACEHOLDER_CLOUD = np.stack([5 * np.cos(np.linspace(0, 2 * np.pi, 64, endpoint=False)),
-                               5 * np.sin(np.linspace(0, 2 * np.pi, 64, endpoint=False)),
-                               np.full(64, -1.84), np.zeros(64), np.zeros(64)], 1).astype(np.float32)
 
 
 def scene_names(scenes: int, val_scenes: int) -> list[tuple[str, str, int]]:
@@ -82,7 +81,7 @@ def _write_scene(job):
         for ch in CAMERAS:
             sd_tok = TB.token(seed, "sample_data", name, ch, k)
             cv2.imwrite(str(out / files[sd_tok]), jpgs[(k, ch)], [cv2.IMWRITE_JPEG_QUALITY, 90])
-        _PLACEHOLDER_CLOUD.tofile(str(out / files[TB.token(seed, "sample_data", name, "LIDAR_TOP", k)]))
+        lidar_sweep(scene, k).tofile(str(out / files[TB.token(seed, "sample_data", name, "LIDAR_TOP", k)]))
     cv2.imwrite(str(out / recs["map"][0]["filename"]), R.drivable_mask(scene.road, scene.map_size))
     return recs, (time.perf_counter() - t0, time.process_time() - c0)
 

@@ -1,0 +1,152 @@
+"""What the centre head (model.centre_head) knows before the decoder, on every keyframe of a split:
+
+1. its **depth at GT centres**: for every scored box (experiments/target_coverage.py) and camera whose
+   image holds the box's projected centre, the depth of the best-scoring slot at the location under that
+   centre against the true depth; median |error| and median relative error by true depth
+   (0-10 / 10-20 / 20-35 / 35-60 m);
+2. **proposal recall**: the share of scored boxes with one of the frame's top-k lifted proposals (the
+   queries' reference points, ``lift_proposals``) within 2 m (boxes at 0-30 m) and 4 m (30-60 m), xy;
+3. **the image head alone as a detector**: the top-k slots decoded as boxes (centre, size, yaw,
+   velocity, class, score = max class probability), same-class centres closer than ``NMS_RADIUS``
+   suppressed (CenterPoint's circle NMS), written as a detection submission and scored by the
+   devkit-equal evaluator (mAP, NDS) beside the full detector's numbers when ``--detector`` gives them.
+
+    python experiments/centre_head_eval.py --checkpoint runs/probe/f1 --dataroot worlds/easy_4243 \\
+        --split val --out runs/probe/centre_eval
+
+Writes OUT/image_head_detection.json (the submission) and OUT/centre_head_eval.json (every number).
+Results: BENCHMARKS.md "Time to track".
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from target_coverage import scored_mask
+
+DEPTH_BINS = ((0, 10), (10, 20), (20, 35), (35, 60))
+# circle-NMS radius (m) by detection class: vehicles 2 m, the rest 0.75 m
+NMS_RADIUS = np.array([2.0, 2.0, 2.0, 2.0, 2.0, 0.75, 0.75, 0.75, 0.75, 0.75])
+
+
+def circle_nms(centres, labels, scores, radius):
+    """Greedy by score: a box is dropped when a kept box of its class lies within radius[label] (xy)."""
+    keep = []
+    for i in np.argsort(-scores, kind="stable"):
+        if all(labels[j] != labels[i] or np.hypot(*(centres[i, :2] - centres[j, :2])) >= radius[labels[i]] for j in keep):
+            keep.append(i)
+    return np.asarray(keep, int)
+
+
+def depth_at_centres(slots, lidar2img, gt_boxes, stride: int):
+    """-> [P, 2] (true depth, head depth) for every (camera, box) whose centre is in that camera's image."""
+    from pfjax.geometry import project_points
+    from pfjax.models.centre_head import DEPTH, NUM_CLASSES
+
+    n, h, w = slots.shape[:3]
+    uv, d = project_points(lidar2img, gt_boxes[:, [0, 1, 4]].astype(np.float64))          # [N, G, 2], [N, G]
+    col, row = np.floor(uv[..., 0] / stride).astype(int), np.floor(uv[..., 1] / stride).astype(int)
+    seen = (d > 0.5) & (col >= 0) & (col < w) & (row >= 0) & (row < h)
+    cam, g = np.nonzero(seen)
+    at = slots[cam, row[cam, g], col[cam, g]]                                              # [P, A, 20]
+    best = at[..., :NUM_CLASSES].max(-1).argmax(-1)
+    return np.stack([d[cam, g], np.exp(at[np.arange(len(best)), best, DEPTH])], -1)
+
+
+def main(argv=None):
+    from common import add_model_frame_args
+
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_model_frame_args(p, frames=0)
+    p.add_argument("--k", type=int, default=0, help="proposals / boxes per frame (default: the model's num_proposals, "
+                                                    "else 250)")
+    p.add_argument("--out", type=Path, required=True, help="folder for the submission and the numbers")
+    p.add_argument("--detector", type=Path, default=None,
+                   help="the full detector's metrics_summary.json (or a speedrun.py probe.json), printed beside")
+    args = p.parse_args(argv)
+
+    import jax
+
+    from pfjax.data import load_scenes, loader_config
+    from pfjax.eval.detection import evaluate_detection
+    from pfjax.eval.export import detection_submission
+    from pfjax.models.centre_head import lift_proposals, split_outputs
+    from pfjax.models.load import load_model
+    from pfjax.models.pftrack import frame_forward
+    from pfjax.tracker.state import init_state
+
+    model = load_model(args.checkpoint, args.config)
+    cfg = model.cfg
+    m = cfg.model
+    if not m.centre_head:
+        p.error(f"{model.source}: needs a model with the centre head (model.centre_head)")
+    k = args.k or m.num_proposals or 250
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        scenes = load_scenes(args.dataroot, args.version, args.split, loader_config(cfg, gt_capacity=256), progress=False)
+
+    def head(params, frame):
+        out = frame_forward(params, cfg, init_state(cfg), frame, train=False)[0].centre_out
+        slots, _ = split_outputs(out, m.centre_owners)
+        props = lift_proposals(out, frame["lidar2img"], k=k, stride=m.centre_stride, owners=m.centre_owners)
+        return slots, props
+    head = jax.jit(head)
+    depth, near, far, outputs = [], [], [], []
+    for sc in scenes:
+        mask = scored_mask(sc)
+        frames = sc.frames()
+        per = {key: [] for key in ("boxes", "scores", "labels", "ids", "valid")}
+        for t in range(sc.num_frames) if not args.frames else range(min(args.frames, sc.num_frames)):
+            slots, props = jax.device_get(head(model.params, {key: v[t] for key, v in frames.items()}))
+            gt = np.nan_to_num(sc.gt_boxes[t][mask[t]])
+            depth.append(depth_at_centres(slots, sc.lidar2img[t].astype(np.float64), gt, m.centre_stride))
+            if len(gt):
+                dist = np.hypot(gt[:, 0], gt[:, 1])
+                gap = np.linalg.norm(gt[:, None, :2] - props["centre"][None, :, :2], axis=-1).min(1)
+                near.append(gap[dist < 30] < 2.0)
+                far.append(gap[(dist >= 30) & (dist < 60)] < 4.0)
+            score = 1 / (1 + np.exp(-props["logits"].max(-1)))
+            labels = props["logits"].argmax(-1)
+            keep = circle_nms(props["centre"], labels, score, NMS_RADIUS)
+            valid = np.zeros(k, bool)
+            valid[keep] = True
+            per["boxes"].append(props["box"]), per["scores"].append(score), per["labels"].append(labels)
+            per["ids"].append(np.full(k, -1)), per["valid"].append(valid)
+        outputs.append({key: np.stack(v) for key, v in per.items()})
+    depth = np.concatenate(depth)
+    err = np.abs(depth[:, 1] - depth[:, 0])
+    res = dict(source=str(model.source), dataroot=str(args.dataroot), split=args.split, k=k, depth={})
+    for lo, hi in DEPTH_BINS:
+        sel = (depth[:, 0] >= lo) & (depth[:, 0] < hi)
+        res["depth"][f"{lo}-{hi} m"] = dict(n=int(sel.sum()), median_abs=float(np.median(err[sel])) if sel.any() else None,
+                                            median_rel=float(np.median(err[sel] / depth[sel, 0])) if sel.any() else None)
+    near, far = np.concatenate(near), np.concatenate(far)
+    res["proposal_recall"] = {"0-30 m within 2 m": float(near.mean()), "30-60 m within 4 m": float(far.mean()),
+                              "boxes 0-30 m": int(len(near)), "boxes 30-60 m": int(len(far))}
+    args.out.mkdir(parents=True, exist_ok=True)
+    sub = detection_submission(scenes, outputs)
+    (args.out / "image_head_detection.json").write_text(json.dumps(sub))
+    met = evaluate_detection(args.dataroot, args.version, args.split, sub)
+    res["image_head"] = {key: met[key] for key in ("mean_ap", "nd_score")}
+    res["image_head"]["car_ap_1m"] = met["label_aps"]["car"][1.0]
+    res["image_head"]["mean_dist_aps"] = met.get("mean_dist_aps")
+    print(f"{model.source} on {args.dataroot} {args.split}, k={k}")
+    print("  depth at GT centres: " + ", ".join(f"{b} {v['median_abs']:.2f} m / rel {v['median_rel']:.3f} (n={v['n']})"
+                                                for b, v in res["depth"].items() if v["n"]))
+    print(f"  proposal recall: {near.mean():.3f} of {len(near)} boxes at 0-30 m within 2 m, "
+          f"{far.mean():.3f} of {len(far)} at 30-60 m within 4 m")
+    print(f"  image head alone: mAP {met['mean_ap']:.4f}, NDS {met['nd_score']:.4f}, car AP@1m {res['image_head']['car_ap_1m']:.4f}")
+    if args.detector and args.detector.is_file():   # a metrics_summary.json or an experiments/speedrun.py probe.json
+        d = json.loads(args.detector.read_text())
+        res["detector"] = dict(mean_ap=d.get("mean_ap", d.get("mAP")), nd_score=d.get("nd_score", d.get("NDS")))
+        print(f"  full detector:    mAP {res['detector']['mean_ap']:.4f}, NDS {res['detector']['nd_score']:.4f}")
+    (args.out / "centre_head_eval.json").write_text(json.dumps(res, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

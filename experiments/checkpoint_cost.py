@@ -1,0 +1,58 @@
+"""What checkpoint saves cost the training loop: ``tiny_f1`` for N steps on a world, saving every
+``--every`` steps with asynchronous saves (the default, pfjax.train.checkpoint), with synchronous saves,
+and without saves (only the final one), each in a fresh process, one after another.
+
+    python experiments/checkpoint_cost.py --dataroot worlds/tiny --steps 400 --every 10
+
+Reported per variant: the loop's wall time from the first step to the last (metrics.jsonl's per-step
+``s_per_step`` summed: the time between consecutive steps, saves included) and the whole command's wall
+time. Results: BENCHMARKS.md "Training" (checkpoint saves).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+SCRIPT = """
+import sys
+from pfjax.configs import get_config
+from pfjax.train import checkpoint, loop
+mode, every, steps, dataroot, workdir = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4], sys.argv[5]
+if mode == "sync":   # the saves of before: each written before the next step runs
+    base = checkpoint.Checkpoints.__init__
+    checkpoint.Checkpoints.__init__ = lambda self, d, keep=3, asynchronous=True: base(self, d, keep=keep, asynchronous=False)
+cfg = get_config(f"tiny_f1:checkpoint_every={every if mode != 'none' else 10 ** 9}")
+sys.exit(loop.train(cfg, workdir=workdir, dataroot=dataroot, version="v1.0-trainval", steps=steps, progress=False))
+"""
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--dataroot", required=True, help="a world with a train split")
+    p.add_argument("--steps", type=int, default=400)
+    p.add_argument("--every", type=int, default=10, help="steps between saves (default 10, tiny_f1's)")
+    args = p.parse_args(argv)
+    rows = []
+    for mode in ("async", "sync", "none"):
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            subprocess.run([sys.executable, "-c", SCRIPT, mode, str(args.every), str(args.steps), str(args.dataroot), tmp],
+                           check=True, capture_output=True)
+            wall = time.perf_counter() - t0
+            lines = [json.loads(ln) for ln in (Path(tmp) / "metrics.jsonl").read_text().splitlines()]
+            loop_s = sum(m["s_per_step"] for m in lines[1:])   # (the first step's time holds no save)
+            saves = len(list((Path(tmp) / "checkpoints").iterdir()))
+        rows.append((mode, loop_s, wall))
+        print(f"{mode:>5}: loop {loop_s:.1f} s over steps 2-{args.steps}, command {wall:.1f} s ({saves} kept)", flush=True)
+    print("| saves | loop s (steps 2-N) | command s |\n|---|---|---|")
+    for mode, loop_s, wall in rows:
+        print(f"| {mode} | {loop_s:.1f} | {wall:.1f} |")
+
+
+if __name__ == "__main__":
+    main()
