@@ -4,9 +4,10 @@ and without saves (only the final one), each in a fresh process, one after anoth
 
     python experiments/checkpoint_cost.py --dataroot worlds/tiny --steps 400 --every 10
 
-Reported per variant: the loop's wall time from the first step to the last (metrics.jsonl's per-step
-``s_per_step`` summed: the time between consecutive steps, saves included) and the whole command's wall
-time. Results: BENCHMARKS.md "Training" (checkpoint saves).
+Reported per variant: the whole run's wall time (the figure to compare: the variants differ only in their
+saves) and the steps' own time (metrics.jsonl's ``s_per_step`` summed over steps 2-N; the loop restarts that
+clock after a save, so it excludes synchronous saves but shows a background save slowing the steps).
+Results: BENCHMARKS.md "Checkpoint saves".
 """
 from __future__ import annotations
 
@@ -45,11 +46,11 @@ def main(argv=None):
                            check=True, capture_output=True)
             wall = time.perf_counter() - t0
             lines = [json.loads(ln) for ln in (Path(tmp) / "metrics.jsonl").read_text().splitlines()]
-            loop_s = sum(m["s_per_step"] for m in lines[1:])   # (the first step's time holds no save)
+            loop_s = sum(m["s_per_step"] for m in lines[1:])   # (saves excluded: see the docstring)
             saves = len(list((Path(tmp) / "checkpoints").iterdir()))
         rows.append((mode, loop_s, wall))
-        print(f"{mode:>5}: loop {loop_s:.1f} s over steps 2-{args.steps}, command {wall:.1f} s ({saves} kept)", flush=True)
-    print("| saves | loop s (steps 2-N) | command s |\n|---|---|---|")
+        print(f"{mode:>5}: run {wall:.1f} s, steps {loop_s:.1f} s over steps 2-{args.steps} ({saves} kept)", flush=True)
+    print("| saves | steps s (2-N) | run s |\n|---|---|---|")
     for mode, loop_s, wall in rows:
         print(f"| {mode} | {loop_s:.1f} | {wall:.1f} |")
 

@@ -95,7 +95,8 @@ def draw_camera(ax, contents, ch):
     if "blob" not in e:
         ax.axis("off")
         return
-    img = cv2.imdecode(np.frombuffer(bytes(e["blob"]), np.uint8), cv2.IMREAD_COLOR)[..., ::-1]
+    blob = e["blob"][0] if isinstance(e["blob"][0], list) else e["blob"]   # (one image: a batch of one blob)
+    img = cv2.imdecode(np.asarray(blob, np.uint8), cv2.IMREAD_COLOR)[..., ::-1]
     ax.imshow(img)
     for entity, grey in ((f"/world/ego/{ch}/gt", True), (f"/world/ego/{ch}/boxes", False)):
         d = contents.get(entity, {})
