@@ -1,6 +1,10 @@
 """What checkpoint saves cost the training loop: ``tiny_f1`` for N steps on a world, saving every
-``--every`` steps with asynchronous saves (the default, pfjax.train.checkpoint), with synchronous saves,
-and without saves (only the final one), each in a fresh process, one after another.
+``--every`` steps, each variant in a fresh process, one after another:
+
+    none         only the final save
+    sync_tree    synchronous saves of the optimiser state as a tree (pfjax before issue 35)
+    async_tree   asynchronous saves, optimiser state as a tree
+    async        asynchronous saves of the packed optimiser state (the default, pfjax.train.checkpoint)
 
     python experiments/checkpoint_cost.py --dataroot worlds/tiny --steps 400 --every 10
 
@@ -24,9 +28,12 @@ import sys
 from pfjax.configs import get_config
 from pfjax.train import checkpoint, loop
 mode, every, steps, dataroot, workdir = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4], sys.argv[5]
-if mode == "sync":   # the saves of before: each written before the next step runs
+if mode == "sync_tree":   # each save written before the next step runs
     base = checkpoint.Checkpoints.__init__
     checkpoint.Checkpoints.__init__ = lambda self, d, keep=3, asynchronous=True: base(self, d, keep=keep, asynchronous=False)
+if mode.endswith("_tree"):   # the optimiser state leaf by leaf
+    items = checkpoint._state_items
+    checkpoint._state_items = lambda state, packed=True: items(state, False)
 cfg = get_config(f"tiny_f1:checkpoint_every={every if mode != 'none' else 10 ** 9}")
 sys.exit(loop.train(cfg, workdir=workdir, dataroot=dataroot, version="v1.0-trainval", steps=steps, progress=False))
 """
@@ -39,7 +46,7 @@ def main(argv=None):
     p.add_argument("--every", type=int, default=10, help="steps between saves (default 10, tiny_f1's)")
     args = p.parse_args(argv)
     rows = []
-    for mode in ("async", "sync", "none"):
+    for mode in ("none", "sync_tree", "async_tree", "async"):
         with tempfile.TemporaryDirectory() as tmp:
             t0 = time.perf_counter()
             subprocess.run([sys.executable, "-c", SCRIPT, mode, str(args.every), str(args.steps), str(args.dataroot), tmp],

@@ -135,11 +135,11 @@ def _cfg(**kw):
 
 def test_fresh_queries_start_at_the_proposals():
     cfg = _cfg(num_proposals=5)
-    params = models.init(jax.random.PRNGKey(0), cfg)
+    params = jax.jit(lambda r: models.init(r, cfg))(jax.random.PRNGKey(0))
     frame = models.dummy_frame(cfg)
     frame = dict(frame, lidar2img=jnp.asarray(syn.cameras(W, H)),
                  images=jax.random.randint(jax.random.PRNGKey(1), frame["images"].shape, 0, 255).astype(jnp.uint8))
-    out, _ = models.frame_forward(params, cfg, tracker.init_state(cfg), frame, train=False)
+    out, _ = jax.jit(lambda p, s, f: models.frame_forward(p, cfg, s, f, train=False))(params, tracker.init_state(cfg), frame)
     m, k = cfg.model.num_queries, cfg.model.num_proposals
     assert params["det_ref"].shape == (m - k, 3)
     props = lift_proposals(out.centre_out, frame["lidar2img"], k=k, stride=cfg.model.centre_stride, owners=cfg.model.centre_owners)
@@ -193,7 +193,7 @@ def test_a_training_step_with_the_centre_head_and_lidar_depth():
     sc.lidar_points = np.c_[rng.uniform(-20, 20, (3, 400, 1)), rng.uniform(-8, 8, (3, 400, 1)),
                             np.full((3, 400, 1), -1.5)].astype(np.float32)
     tx = make_optimizer(cfg.train, cfg.train.total_steps)
-    state = S.init_train_state(cfg, jax.random.PRNGKey(0), tx)
+    state = jax.jit(lambda r: S.init_train_state(cfg, r, tx))(jax.random.PRNGKey(0))
     batch = make_sampler(cfg, [sc]).batch(0, batch_size=2, seed=0)
     assert batch["targets"]["lidar_points"].shape == (2, 1, 400, 3)
     step = S.make_train_step(cfg, tx, donate=False)

@@ -43,11 +43,11 @@ def _interrupt_when(proc, marker: str, delay: float = 0.0, timeout: float = 240.
     return code, "".join(lines), ack[0]
 
 
-# (marker in pfjax train's messages, delay after it): loading, initialising, compiling (twice: where the
-# native crashes were), steps that each save (three delays)
-POINTS = {"loading": ("loading split", 0.0), "init": ("initialising the model", 0.0),
-          "compile": ("compiling the training step", 0.3), "compile_late": ("compiling the training step", 2.0),
-          "step": ("training from step", 0.5), "save": ("training from step", 1.5), "save_late": ("training from step", 3.0)}
+# (marker in pfjax train's messages, delay after it): initialising, compiling (twice: where the native
+# crashes were), a step (every step saves). Loading is test_interrupted_in_its_first_seconds[train]'s;
+# a SIGINT inside a save is tests/test_train_loop.py's.
+POINTS = {"init": ("initialising the model", 0.0), "compile": ("compiling the training step", 0.3),
+          "compile_late": ("compiling the training step", 2.0), "step": ("training from step", 1.5)}
 
 
 @pytest.mark.slow

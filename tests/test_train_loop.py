@@ -95,8 +95,7 @@ def test_sigkill_during_checkpoint_save_resumes_from_last_complete(env, tiny_wor
     assert p.returncode == -signal.SIGKILL, p.stderr[-2000:]
     ck = tmp_path / "checkpoints"
     done = sorted(int(d.name) for d in ck.iterdir() if d.name.isdigit())
-    # 6 never completed; 4 is there unless it fell while 2 was still being written (asynchronous saves skip it)
-    assert done in ([2, 4], [2]), done
+    assert done == [2, 4], done           # 6 never completed
     q = _train(env, root, tmp_path)
     assert f"resuming from step {done[-1]}" in q.stderr
     _assert_params_close(_params(tmp_path)[1], _params(reference)[1])

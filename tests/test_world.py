@@ -199,7 +199,8 @@ for sc in nusc.scene:
                               tracking_id=ann["instance_token"], tracking_name=name, tracking_score=1.0))
         results[tok] = boxes
         tok = s["next"]
-pc = LidarPointCloud.from_file(nusc.get_sample_data_path(nusc.sample[0]["data"]["LIDAR_TOP"]))
+lidar_path = nusc.get_sample_data_path(nusc.sample[0]["data"]["LIDAR_TOP"])
+pc = LidarPointCloud.from_file(lidar_path)
 mask = nusc.map[0]["mask"].mask()
 path = os.path.join(outdir, "gt_submission.json")
 with open(path, "w") as f:
@@ -230,6 +231,7 @@ dm = DetectionEval(nusc, config_factory("detection_cvpr_2019"), dpath, "val", ou
 dm = dm.serialize()
 print(json.dumps(dict(amota=m["amota"], per_class=m["label_metrics"]["amota"], samples=len(results),
                       boxes=sum(map(len, results.values())), lidar_points=pc.points.shape[1],
+                      lidar_file_points=os.path.getsize(lidar_path) // 20, lidar_z=[float(pc.points[2].min()), float(pc.points[2].max())],
                       map_shape=list(mask.shape), mAP=dm["mean_ap"], NDS=dm["nd_score"], ap=dm["mean_dist_aps"])))
 '''
 
@@ -245,7 +247,10 @@ def test_devkit_loads_world_and_scores_gt_at_amota_1(tiny_world, tmp_path):
     assert res["amota"] == pytest.approx(1.0), res
     scored = {k: v for k, v in res["per_class"].items() if v == v}  # NaN = class absent from val GT
     assert len(scored) >= 4 and all(v == pytest.approx(1.0) for v in scored.values()), res
-    assert res["lidar_points"] == 64 and min(res["map_shape"]) > 100
+    # the simulated 32-beam sweep, read by the devkit's own reader: every stored point, ground to roof height
+    assert res["lidar_points"] == res["lidar_file_points"] > 5000, res
+    assert -2.5 < res["lidar_z"][0] < -1.0 and res["lidar_z"][1] < 20.0, res
+    assert min(res["map_shape"]) > 100
     assert res["mAP"] == pytest.approx(1.0) and res["NDS"] == pytest.approx(1.0), res  # all 10 classes present
 
 

@@ -4,9 +4,16 @@ rng) and ``meta`` (JSON) items per step under ``WORKDIR/checkpoints/<step>``.
 Saves are asynchronous and atomic: ``save`` copies the state to host memory (the training step
 donates its buffers, so orbax must not read them later) and returns; orbax writes a temporary
 directory in a background thread and renames it when complete (``wait=True`` and ``close`` wait for
-it; a save due while the previous one is still being written is skipped, so saving never holds the loop). A run killed at any moment -- also in the middle of a save -- leaves the
-last complete checkpoint as ``latest_step()``; incomplete temporaries are cleaned up on the next
-start. The last ``keep`` checkpoints are kept. ``asynchronous=False`` writes before returning.
+it; a save asked for while the previous one is still being written waits for it). A run killed at
+any moment -- also in the middle of a save -- leaves the last complete checkpoint as
+``latest_step()``; incomplete temporaries are cleaned up on the next start. The last ``keep``
+checkpoints are kept. ``asynchronous=False`` writes before returning.
+
+The optimiser state is stored *packed*: one flat vector per dtype instead of its ~400 leaves
+(AdamW's two moments of every parameter). Orbax's cost is per leaf (tensorstore files, metadata,
+Python under the GIL beside the running step): packing cuts a tiny_f1 save from ~0.75 s to ~0.2 s
+(BENCHMARKS.md "Checkpoint saves"). ``params`` stay a tree: ``--init``, ``pfjax.models.load`` and
+anyone else read them leaf by leaf. Checkpoints written before packing restore too.
 
 Multi-process (``jax.distributed``): every process makes the same calls; orbax writes each
 checkpoint once for all of them (process 0 the metadata and the final rename, each process
@@ -29,8 +36,38 @@ import orbax.checkpoint as ocp
 from pfjax.errors import DatasetError
 
 
-def _state_items(state):
-    return dict(params=state.params, train=dict(step=state.step, opt_state=state.opt_state, rng=state.rng))
+def _state_items(state, packed: bool = True):
+    opt = _pack(state.opt_state) if packed else state.opt_state
+    return dict(params=state.params, train=dict(step=state.step, opt_state=opt, rng=state.rng))
+
+
+def _pack(tree) -> dict:
+    """{dtype name: all leaves of that dtype raveled and concatenated, in leaf order}."""
+    leaves = jax.tree.leaves(tree)
+    if all(isinstance(x, jax.ShapeDtypeStruct) for x in leaves):   # abstract: the packed vectors' shapes
+        sizes = {}
+        for x in leaves:
+            sizes[x.dtype.name] = sizes.get(x.dtype.name, 0) + int(np.prod(x.shape))
+        first = {x.dtype.name: x for x in reversed(leaves)}
+        return {k: jax.ShapeDtypeStruct((n,), first[k].dtype, sharding=first[k].sharding) for k, n in sizes.items()}
+    groups = {}
+    for x in leaves:
+        groups.setdefault(x.dtype.name, []).append(x)
+    return jax.jit(lambda g: {k: jax.numpy.concatenate([x.ravel() for x in v]) for k, v in g.items()})(groups)
+
+
+def _unpack(packed: dict, like):
+    """Inverse of ``_pack``: the tree of ``like`` (arrays or ShapeDtypeStructs) from its packed vectors."""
+    leaves, treedef = jax.tree.flatten(like)
+
+    def split(p):
+        offset, out = {k: 0 for k in p}, []
+        for x in leaves:
+            k, n = x.dtype.name, int(np.prod(x.shape))
+            out.append(p[k][offset[k]:offset[k] + n].reshape(x.shape))
+            offset[k] += n
+        return jax.tree.unflatten(treedef, out)
+    return jax.jit(split)(packed)
 
 
 def _kill_when_temporary_appears(directory: Path):
@@ -61,18 +98,14 @@ class Checkpoints:
     def latest_step(self):
         return self.manager.latest_step()
 
-    def save(self, state, meta: dict, *, wait: bool = False) -> int | None:
-        """Save ``state`` as its step; returns the step. Asynchronous unless ``wait`` (then complete on return).
-        A save asked for while the previous one is still being written is skipped (returns None) unless
-        ``wait``: saving never holds the step loop (the next due save is taken instead)."""
+    def save(self, state, meta: dict, *, wait: bool = False) -> int:
+        """Save ``state`` as its step; returns the step. Asynchronous unless ``wait`` (then complete on return)."""
         step = int(jax.device_get(state.step))
         if step in set(self.manager.all_steps()):
             if wait:
                 self.manager.wait_until_finished()
             return step
         kill = os.environ.get("PFJAX_TEST_SIGKILL_IN_SAVE") == str(step)
-        if self.asynchronous and not (wait or kill) and self.manager.is_saving_in_progress():
-            return None
         items = _state_items(state)
         if self.asynchronous:   # a copy the next (donating) step cannot overwrite while orbax writes it
             items = jax.tree.map(lambda x: np.array(x, copy=True), jax.device_get(items))
@@ -89,16 +122,22 @@ class Checkpoints:
     def restore(self, abstract_state, step=None):
         """-> TrainState with the structure/shardings of ``abstract_state`` (from eval_shape)."""
         step = self.latest_step() if step is None else step
-        items = _state_items(abstract_state)
-        try:
-            out = self.manager.restore(step, args=ocp.args.Composite(
-                params=ocp.args.StandardRestore(items["params"]), train=ocp.args.StandardRestore(items["train"])))
-        except ValueError as e:  # structure / shape mismatch: another model or optimiser config
-            first = str(e).split(".")[0][:200]
+        error = None
+        for packed in (True, False):   # (False: a checkpoint written before packing)
+            items = _state_items(abstract_state, packed)
+            try:
+                out = self.manager.restore(step, args=ocp.args.Composite(
+                    params=ocp.args.StandardRestore(items["params"]), train=ocp.args.StandardRestore(items["train"])))
+                break
+            except ValueError as e:  # structure / shape mismatch: another model or optimiser config
+                error = error or e
+        else:
+            first = str(error).split(".")[0][:200]
             raise DatasetError(f"checkpoint {step} does not match this config's model/optimiser ({first}); "
                                f"use a fresh --workdir", file=str(self.directory)) from None
         t = out["train"]
-        return abstract_state.replace(params=out["params"], step=t["step"], opt_state=t["opt_state"], rng=t["rng"])
+        opt = _unpack(t["opt_state"], abstract_state.opt_state) if packed else t["opt_state"]
+        return abstract_state.replace(params=out["params"], step=t["step"], opt_state=opt, rng=t["rng"])
 
     def close(self):
         self.manager.wait_until_finished()
