@@ -53,7 +53,12 @@ def _pack(tree) -> dict:
     groups = {}
     for x in leaves:
         groups.setdefault(x.dtype.name, []).append(x)
-    return jax.jit(lambda g: {k: jax.numpy.concatenate([x.ravel() for x in v]) for k, v in g.items()})(groups)
+    return _concatenate(groups)
+
+
+@jax.jit   # (one trace per tree structure: every save of a run reuses it)
+def _concatenate(groups):
+    return {k: jax.numpy.concatenate([x.ravel() for x in v]) for k, v in groups.items()}
 
 
 def _unpack(packed: dict, like):

@@ -11,8 +11,8 @@ WORKDIR gets config.json, metrics.jsonl (one JSON object per step: step, loss, e
 term, grad_norm, lr, s_per_step, clips_per_s, ...), the same scalars as TensorBoard events in
 tensorboard/ (with ``pip install -e ".[tensorboard]"``; ``tensorboard --logdir WORKDIR/tensorboard``)
 and checkpoints/<step> (orbax: params, optimiser state, step, rng; every ``train.checkpoint_every``
-steps, written in the background, a save that falls while the previous one is still being written
-skipped, and at exit; the last ``train.keep_checkpoints`` kept). Rerunning the same command resumes from the last complete
+steps, written in the background while training goes on (~0.1 s of the loop each for tiny_f1;
+BENCHMARKS.md "Checkpoint saves"), and at exit; the last ``train.keep_checkpoints`` kept). Rerunning the same command resumes from the last complete
 checkpoint and continues exactly as an uninterrupted run (the batch of step s is a function
 of (seed, s) only). ``--steps N`` stops at global step N (the lr schedule follows
 ``train.total_steps`` of the config, so ``--steps 50`` then ``--steps 100`` equals
