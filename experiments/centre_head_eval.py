@@ -44,13 +44,12 @@ def circle_nms(centres, labels, scores, radius):
 
 def depth_at_centres(slots, lidar2img, gt_boxes, stride: int):
     """-> [P, 2] (true depth, head depth) for every (camera, box) whose centre is in that camera's image."""
-    from pfjax.geometry import project_points
+    from sampling_signal import tokens_under
+
     from pfjax.models.centre_head import DEPTH, NUM_CLASSES
 
     n, h, w = slots.shape[:3]
-    uv, d = project_points(lidar2img, gt_boxes[:, [0, 1, 4]].astype(np.float64))          # [N, G, 2], [N, G]
-    col, row = np.floor(uv[..., 0] / stride).astype(int), np.floor(uv[..., 1] / stride).astype(int)
-    seen = (d > 0.5) & (col >= 0) & (col < w) & (row >= 0) & (row < h)
+    row, col, d, seen = tokens_under(lidar2img, gt_boxes[:, [0, 1, 4]].astype(np.float64), h, w, stride)
     cam, g = np.nonzero(seen)
     at = slots[cam, row[cam, g], col[cam, g]]                                              # [P, A, 20]
     best = at[..., :NUM_CLASSES].max(-1).argmax(-1)

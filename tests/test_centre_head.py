@@ -128,6 +128,29 @@ def test_proposals_are_the_top_slots_lifted():
     np.testing.assert_allclose(np.abs(centre[:, 0]), 10.0, atol=1e-3)                # at the predicted depth
 
 
+def test_proposals_equal_decoding_every_slot_then_taking_scipys_peaks():
+    """lift_proposals decodes only its k slots: the same boxes as decoding all slots and taking the top-k
+    peaks found with scipy's 3x3 maximum filter (a slot is a peak when it is the best of its 9 locations)."""
+    from scipy.ndimage import maximum_filter
+
+    l2i = jnp.asarray(syn.cameras(W, H, f=24.0))
+    n, h, w, a, k = 2, H // STRIDE, W // STRIDE, 2, 12
+    rng = np.random.default_rng(5)
+    slots = rng.normal(0, 1, (n, h, w, a, SLOT_FIELDS)).astype(np.float32)
+    slots[..., DEPTH] = np.log(rng.uniform(3, 50, (n, h, w, a)))
+    out = jnp.asarray(np.concatenate([slots.reshape(n, h, w, -1), np.zeros((n, h, w, 1), np.float32)], -1))
+    props = lift_proposals(out, l2i, k=k, stride=STRIDE, owners=a)
+    raw = slots[..., :NUM_CLASSES].max(-1)                                           # [n, h, w, a]
+    pooled = maximum_filter(raw.max(-1), size=(1, 3, 3), mode="constant", cval=-np.inf)
+    peak = raw >= pooled[..., None]
+    assert 0 < peak.sum() and k < raw.size
+    order = np.argsort(-np.where(peak, raw, raw - 1e4).reshape(-1), kind="stable")[:k]
+    dec = decode_slots(jnp.asarray(slots), l2i, STRIDE)
+    for key in ("centre", "box", "logits"):
+        want = np.asarray(dec[key]).reshape(n * h * w * a, -1)[order]
+        np.testing.assert_allclose(np.asarray(props[key]), want, rtol=1e-5, atol=1e-4)
+
+
 def _cfg(**kw):
     return override(get_config("tiny"), centre_head=True, point_sampling=True, point_sampling_layers=True,
                     dropout=0.0, **kw)

@@ -44,19 +44,24 @@ def grid_centres(h: int, w: int, stride: int):
 
 def unproject(lidar2img, uv, depth):
     """lidar2img [N, 4, 4], uv [N, ..., 2] pixels, depth [N, ...] metres -> [N, ..., 3] LiDAR-frame points."""
-    inv = jnp.linalg.inv(lidar2img.astype(jnp.float32))                      # [N, 4, 4]
+    return _lift(jnp.linalg.inv(lidar2img.astype(jnp.float32)), uv, depth)
+
+
+def _lift(img2lidar, uv, depth):
+    """``unproject`` with the inverse given: img2lidar [N, 4, 4]."""
     hom = jnp.concatenate([uv * depth[..., None], depth[..., None], jnp.ones_like(depth)[..., None]], -1)
     flat = hom.reshape(hom.shape[0], -1, 4)
-    pts = jnp.einsum("nij,npj->npi", inv, flat)[..., :3]
+    pts = jnp.einsum("nij,npj->npi", img2lidar, flat)[..., :3]
     return pts.reshape(uv.shape[:-1] + (3,))
 
 
 def viewing_rays(lidar2img, h: int, w: int, stride: int):
     """-> ([N, h, w, 3] unit ray directions, [N, 3] camera centres), LiDAR frame."""
     n = lidar2img.shape[0]
+    inv = jnp.linalg.inv(lidar2img.astype(jnp.float32))
     uv = jnp.broadcast_to(grid_centres(h, w, stride), (n, h, w, 2))
-    p1 = unproject(lidar2img, uv, jnp.ones((n, h, w)))
-    p2 = unproject(lidar2img, uv, jnp.full((n, h, w), 2.0))
+    p1 = _lift(inv, uv, jnp.ones((n, h, w)))
+    p2 = _lift(inv, uv, jnp.full((n, h, w), 2.0))
     d = p2 - p1
     return d / jnp.linalg.norm(d, axis=-1, keepdims=True), 2 * p1[:, 0, 0] - p2[:, 0, 0]
 
@@ -102,9 +107,15 @@ def decode_slots(slots, lidar2img, stride: int):
     """slots [N, h, w, A, 20] -> dict of [N, h, w, A, ...]: centre [3] (LiDAR frame), box code [10],
     logits [10]."""
     n, h, w, a, _ = slots.shape
-    uv = grid_centres(h, w, stride)[None, :, :, None] + slots[..., OFFSET] * stride   # [N, h, w, A, 2]
+    cell = jnp.broadcast_to(grid_centres(h, w, stride)[None, :, :, None], (n, h, w, a, 2))
+    return _decode(slots, cell, jnp.linalg.inv(lidar2img.astype(jnp.float32)), stride)
+
+
+def _decode(slots, cell, img2lidar, stride: int):
+    """slots [M, ..., 20], their cells' pixel centres [M, ..., 2], img2lidar [M, 4, 4] (of each one's camera)."""
+    uv = cell + slots[..., OFFSET] * stride
     depth = jnp.exp(jnp.clip(slots[..., DEPTH], math.log(MIN_DEPTH), math.log(200.0)))
-    centre = unproject(lidar2img, uv, depth)
+    centre = _lift(img2lidar, uv, depth)
     azimuth = jnp.arctan2(centre[..., 1], centre[..., 0])
     yaw = jnp.arctan2(slots[..., ALPHA.start], slots[..., ALPHA.start + 1]) + azimuth
     c, s = jnp.cos(azimuth), jnp.sin(azimuth)
@@ -126,11 +137,13 @@ def peaks(score):
 def lift_proposals(out, lidar2img, *, k: int, stride: int, owners: int):
     """The top-``k`` peak slots (``peaks``) over all cameras by max class logit, lifted to 3-D -> dict(centre
     [k, 3], box [k, 10], logits [k, 10]) (detached: proposals place queries, the head learns from its own loss).
-    Fewer peaks than k: the rest are the best non-peak slots."""
+    Fewer peaks than k: the rest are the best non-peak slots. Only the k chosen slots are decoded."""
     slots, _ = split_outputs(jax.lax.stop_gradient(out), owners)
-    dec = decode_slots(slots, lidar2img, stride)
-    raw = dec["logits"].max(-1)                                                      # [N, h, w, A]
-    peak = peaks(raw)
-    score = jnp.where(jnp.isfinite(peak), raw, raw - 1e4).reshape(-1)                # peaks first
+    n, h, w, a, _ = slots.shape
+    raw = slots[..., :NUM_CLASSES].max(-1)                                           # [N, h, w, A]
+    score = jnp.where(jnp.isfinite(peaks(raw)), raw, raw - 1e4).reshape(-1)          # peaks first
     _, idx = jax.lax.top_k(score, k)
-    return {key: val.reshape((score.shape[0],) + val.shape[4:])[idx] for key, val in dec.items()}
+    cam, y, x = idx // (h * w * a), idx // (w * a) % h, idx // a % w
+    inv = jnp.linalg.inv(lidar2img.astype(jnp.float32))[cam]                        # [k, 4, 4]
+    dec = _decode(slots.reshape(-1, SLOT_FIELDS)[idx][:, None], grid_centres(h, w, stride)[y, x][:, None], inv, stride)
+    return {key: val[:, 0] for key, val in dec.items()}

@@ -7,10 +7,12 @@ track state, ``vmap`` over the B clips of a batch, AdamW update, jitted with don
 
 Per frame the loss is: every decoder layer focal + L1 (per-layer matching of fresh queries,
 tracks keep their GT), the same on the refined outputs (last layer's assignment), and the
-motion L1 on GT per-step displacements (+ the auxiliary 2-D term of pfjax.train.aux2d when
-``model.aux_2d``, + the centre head's terms of pfjax.train.centre_targets when ``model.centre_head``, + the denoising queries' term of pfjax.train.denoising when ``train.dn_queries``). Frames are summed, clips averaged. Gradients flow
-across frames through the track features and reference points; the query queue and the
-motion used for propagation are detached.
+motion L1 on GT per-step displacements; plus, when switched on, the auxiliary 2-D term of
+pfjax.train.aux2d (``model.aux_2d``), the centre head's terms of pfjax.train.centre_targets
+(``model.centre_head``) and the denoising queries' term of pfjax.train.denoising
+(``train.dn_queries``). Frames are summed, clips averaged. Gradients flow across frames
+through the track features and reference points; the query queue and the motion used for
+propagation are detached.
 """
 from __future__ import annotations
 
