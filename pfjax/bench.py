@@ -13,7 +13,7 @@ parameter counts and FLOPs/frame (cost analysis of the lowered step, no executio
 ``--json`` prints one object: scan_fps, loop_fps, vmap_fps_per_scene ({scenes: frames/s of
 each scene, i.e. total scene-frames/s divided by scenes}), vmap_total_fps ({scenes: total
 scene-frames/s}), peak_rss_mb ({T: MB}), flops_per_frame, matmul_gflops, compile_s, ...
-``--quick`` (about a minute on a 2-core CPU, compile included), smaller: T=4 scans, one
+``--quick`` (36 s on a 2-core CPU, compile included: BENCHMARKS.md), smaller: T=4 scans, one
 timed run each (after one warm-up run for vmap), matmul 1024^2, vmap over 2 scenes against the scan
 (vmap over 1 scene is the scan's work: not compiled again), and one compiled scan serves
 three measurements: first thing in the process (nothing else has run yet, as in the full

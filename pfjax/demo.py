@@ -16,8 +16,8 @@ Stages, each timed:
          view with GT, trajectories and 4 s forecasts) and OUT/viz/SCENE.png (summary with
          per-class AMOTA bars).
 
-About a minute on a 2-core CPU (60 s with an empty compile cache, 49 s with a warm one: BENCHMARKS.md
-"The demo"). An OUT written by an earlier demo is replaced (only the demo's
+Under a minute on a 2-core CPU (measured 23 s with an empty compile cache and 18 s with a warm one; 60 /
+49 s on a slower day of the same box: BENCHMARKS.md "The demo"). An OUT written by an earlier demo is replaced (only the demo's
 own files); a non-empty OUT holding anything else is refused. Without a shipped model it says
 so in one line and exits 2.
 """
