@@ -67,6 +67,9 @@ def main(argv=None):
     print(f"{model.source} on {args.dataroot} {args.split}: {len(gaps)} frames, {near.sum()} of {prop.sum()} proposal "
           f"queries start within 2 m of a GT box")
     for i, name in enumerate(stages):
+        if not near.any():
+            print(f"  {name:10s} no query starts within 2 m of a GT box")
+            continue
         print(f"  {name:10s} median gap {np.median(g[i][near]):.2f} m, within 1 m {np.mean(g[i][near] < 1):.3f}, "
               f"within 2 m {np.mean(g[i][near] < 2):.3f}")
     top_prop = np.mean([proposal[j][scores[j]].mean() for j in range(len(scores))])

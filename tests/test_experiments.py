@@ -310,3 +310,24 @@ def test_range_errors_splits_a_known_offset_into_radial_and_lateral(tiny_world):
         assert abs(r["lateral_m"] - 1.0) < 1e-3 and r["radial_m"] < 1e-3, r
         assert r["recall_4m"] == 1.0 and r["ap"]["0.5"] == 0.0 and r["ap"]["4.0"] >= r["ap"]["2.0"] > 0.8, r
         assert not math.isnan(r["ap"]["4.0"])
+
+
+def test_refinement_gap_reports_every_stage_and_measures_distance_like_scipy(tiny_world, tmp_path, capsys):
+    """experiments/refinement_gap.py on a random tiny model with the centre head: one line per stage
+    (reference, each decoder layer, refined) and the top-40 line; its distance is scipy's nearest xy distance."""
+    from scipy.spatial.distance import cdist
+
+    import refinement_gap
+
+    args = random_model_args(tmp_path, "tiny:centre_head=True,num_proposals=4,point_sampling=True", tiny_world)
+    refinement_gap.main(args + ["--frames", "2"])
+    out = capsys.readouterr().out
+    from pfjax.configs import get_config
+
+    layers = get_config("tiny").model.num_decoder_layers
+    stages = [ln.split()[0] for ln in out.splitlines()[1:] if "median gap" in ln or "no query" in ln]
+    assert stages == ["reference"] + ["layer"] * layers + ["refined"], out
+    assert "top-40 boxes by score per frame" in out
+    rng = np.random.default_rng(0)
+    c, g = rng.normal(0, 20, (30, 3)), rng.normal(0, 20, (7, 2))
+    np.testing.assert_allclose(refinement_gap.gaps_to_gt(c, g), cdist(c[:, :2], g).min(1))
