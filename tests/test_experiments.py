@@ -318,12 +318,11 @@ def test_refinement_gap_reports_every_stage_and_measures_distance_like_scipy(tin
     from scipy.spatial.distance import cdist
 
     import refinement_gap
+    from pfjax.configs import get_config
 
     args = random_model_args(tmp_path, "tiny:centre_head=True,num_proposals=4,point_sampling=True", tiny_world)
     refinement_gap.main(args + ["--frames", "2"])
     out = capsys.readouterr().out
-    from pfjax.configs import get_config
-
     layers = get_config("tiny").model.num_decoder_layers
     stages = [ln.split()[0] for ln in out.splitlines()[1:] if "median gap" in ln or "no query" in ln]
     assert stages == ["reference"] + ["layer"] * layers + ["refined"], out

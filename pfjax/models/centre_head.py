@@ -106,13 +106,14 @@ def read_out(out, owners: int):
 def decode_slots(slots, lidar2img, stride: int):
     """slots [N, h, w, A, 20] -> dict of [N, h, w, A, ...]: centre [3] (LiDAR frame), box code [10],
     logits [10]."""
-    n, h, w, a, _ = slots.shape
-    cell = jnp.broadcast_to(grid_centres(h, w, stride)[None, :, :, None], (n, h, w, a, 2))
+    h, w = slots.shape[1:3]
+    cell = grid_centres(h, w, stride)[None, :, :, None]                               # [1, h, w, 1, 2]
     return _decode(slots, cell, jnp.linalg.inv(lidar2img.astype(jnp.float32)), stride)
 
 
 def _decode(slots, cell, img2lidar, stride: int):
-    """slots [M, ..., 20], their cells' pixel centres [M, ..., 2], img2lidar [M, 4, 4] (of each one's camera)."""
+    """slots [M, ..., 20], their cells' pixel centres (broadcasting to [M, ..., 2]), img2lidar [M, 4, 4] (of
+    each one's camera)."""
     uv = cell + slots[..., OFFSET] * stride
     depth = jnp.exp(jnp.clip(slots[..., DEPTH], math.log(MIN_DEPTH), math.log(200.0)))
     centre = _lift(img2lidar, uv, depth)

@@ -11,8 +11,8 @@ checkpoints are kept. ``asynchronous=False`` writes before returning.
 
 The optimiser state is stored *packed*: one flat vector per dtype instead of its ~400 leaves
 (AdamW's two moments of every parameter). Orbax's cost is per leaf (tensorstore files, metadata,
-Python under the GIL beside the running step): packing cuts a tiny_f1 save from ~0.75 s to ~0.2 s
-(BENCHMARKS.md "Checkpoint saves"). ``params`` stay a tree: ``--init``, ``pfjax.models.load`` and
+Python under the GIL beside the running step): packing cuts what 39 saves cost a 400-step tiny_f1
+run from +40.5 s to +4.4 s (BENCHMARKS.md "Checkpoint saves"). ``params`` stay a tree: ``--init``, ``pfjax.models.load`` and
 anyone else read them leaf by leaf. Checkpoints written before packing restore too.
 
 Multi-process (``jax.distributed``): every process makes the same calls; orbax writes each
@@ -43,16 +43,12 @@ def _state_items(state, packed: bool = True):
 
 def _pack(tree) -> dict:
     """{dtype name: all leaves of that dtype raveled and concatenated, in leaf order}."""
-    leaves = jax.tree.leaves(tree)
-    if all(isinstance(x, jax.ShapeDtypeStruct) for x in leaves):   # abstract: the packed vectors' shapes
-        sizes = {}
-        for x in leaves:
-            sizes[x.dtype.name] = sizes.get(x.dtype.name, 0) + int(np.prod(x.shape))
-        first = {x.dtype.name: x for x in reversed(leaves)}
-        return {k: jax.ShapeDtypeStruct((n,), first[k].dtype, sharding=first[k].sharding) for k, n in sizes.items()}
     groups = {}
-    for x in leaves:
+    for x in jax.tree.leaves(tree):
         groups.setdefault(x.dtype.name, []).append(x)
+    if all(isinstance(x, jax.ShapeDtypeStruct) for v in groups.values() for x in v):   # abstract: the vectors' shapes
+        return {k: jax.ShapeDtypeStruct((sum(int(np.prod(x.shape)) for x in v),), v[0].dtype, sharding=v[0].sharding)
+                for k, v in groups.items()}
     return _concatenate(groups)
 
 
