@@ -3,7 +3,7 @@
 1. its **depth at GT centres**: for every scored box (experiments/target_coverage.py) and camera whose
    image holds the box's projected centre, the depth of the best-scoring slot at the location under that
    centre against the true depth; median |error| and median relative error by true depth
-   (0-10 / 10-20 / 20-35 / 35-60 m);
+   (0-10 / 10-20 / 20-35 / 35-60 m), and its bias: the median of log(head / true depth), > 0 too far;
 2. **proposal recall**: the share of scored boxes with one of the frame's top-k lifted proposals (the
    queries' reference points, ``lift_proposals``) within 2 m (boxes at 0-30 m) and 4 m (30-60 m), xy;
 3. **the image head alone as a detector**: the top-k slots decoded as boxes (centre, size, yaw,
@@ -122,7 +122,9 @@ def main(argv=None):
     for lo, hi in DEPTH_BINS:
         sel = (depth[:, 0] >= lo) & (depth[:, 0] < hi)
         res["depth"][f"{lo}-{hi} m"] = dict(n=int(sel.sum()), median_abs=float(np.median(err[sel])) if sel.any() else None,
-                                            median_rel=float(np.median(err[sel] / depth[sel, 0])) if sel.any() else None)
+                                            median_rel=float(np.median(err[sel] / depth[sel, 0])) if sel.any() else None,
+                                            median_log_ratio=float(np.median(np.log(depth[sel, 1] / depth[sel, 0])))
+                                            if sel.any() else None)
     near, far = np.concatenate(near), np.concatenate(far)
     res["proposal_recall"] = {"0-30 m within 2 m": float(near.mean()), "30-60 m within 4 m": float(far.mean()),
                               "boxes 0-30 m": int(len(near)), "boxes 30-60 m": int(len(far))}
@@ -134,7 +136,7 @@ def main(argv=None):
     res["image_head"]["car_ap_1m"] = met["label_aps"]["car"][1.0]
     res["image_head"]["mean_dist_aps"] = met.get("mean_dist_aps")
     print(f"{model.source} on {args.dataroot} {args.split}, k={k}")
-    print("  depth at GT centres: " + ", ".join(f"{b} {v['median_abs']:.2f} m / rel {v['median_rel']:.3f} (n={v['n']})"
+    print("  depth at GT centres: " + ", ".join(f"{b} {v['median_abs']:.2f} m / rel {v['median_rel']:.3f}, bias {v['median_log_ratio']:+.3f} (n={v['n']})"
                                                 for b, v in res["depth"].items() if v["n"]))
     print(f"  proposal recall: {near.mean():.3f} of {len(near)} boxes at 0-30 m within 2 m, "
           f"{far.mean():.3f} of {len(far)} at 30-60 m within 4 m")

@@ -226,3 +226,57 @@ def test_a_training_step_with_the_centre_head_and_lidar_depth():
         terms.append((float(m["centre_head"]), float(m["lidar_depth"])))
     assert all(np.isfinite(terms).ravel()) and terms[0][0] > 0 and terms[0][1] > 0
     assert terms[-1][1] < terms[0][1]
+
+
+def test_image_only_trains_the_image_branch_alone():
+    """train.image_only: its loss is the full step's centre-head terms on the same parameters and batch, only the
+    image branch (optim.IMAGE_BRANCH) moves, every other parameter (decoder, heads, queries) stays bit-equal."""
+    from pfjax.train import step as S
+    from pfjax.train.loop import make_sampler
+    from pfjax.train.optim import IMAGE_BRANCH, make_optimizer
+
+    full = get_config("tiny_f1:centre_head=True,num_proposals=8,point_sampling=True")
+    cfg = override(full, image_only=True)
+    with pytest.raises(ValueError, match="image_only"):
+        override(get_config("tiny_f1"), image_only=True)
+    sc = syn.scene(0)
+    rng = np.random.default_rng(0)
+    sc.lidar_points = np.c_[rng.uniform(-20, 20, (3, 400, 1)), rng.uniform(-8, 8, (3, 400, 1)),
+                            np.full((3, 400, 1), -1.5)].astype(np.float32)
+    batch = make_sampler(cfg, [sc]).batch(0, batch_size=2, seed=0)
+    params = jax.jit(lambda r: models.init(r, cfg))(jax.random.PRNGKey(0))
+    key = jax.random.PRNGKey(1)
+    loss, terms = jax.jit(lambda p, b: S.batch_loss(p, cfg, b, key))(params, batch)
+    _, want = jax.jit(lambda p, b: S.batch_loss(p, full, b, key))(params, batch)
+    for k in ("centre_head", "lidar_depth"):
+        assert float(terms[k]) == pytest.approx(float(want[k]), rel=1e-5) and float(terms[k]) > 0
+    assert float(loss) == pytest.approx(float(terms["centre_head"] + terms["lidar_depth"]), rel=1e-6)
+    assert float(terms["layers_cls"]) == 0.0 and float(want["layers_cls"]) > 0
+    tx = make_optimizer(cfg.train, cfg.train.total_steps)
+    state = S.init_train_state(cfg, jax.random.PRNGKey(2), tx, params=params)
+    step = S.make_train_step(cfg, tx, donate=False)
+    for _ in range(2):
+        state, _ = step(state, batch)
+    for name in params:
+        moved = [bool(np.any(np.asarray(a) != np.asarray(b)))
+                 for a, b in zip(jax.tree.leaves(params[name]), jax.tree.leaves(state.params[name]))]
+        assert any(moved) if name in IMAGE_BRANCH else not any(moved), name
+
+
+def test_centre_skip_starts_where_the_model_without_it_was_and_learns():
+    """model.centre_skip: the stride-8 lateral is zero-initialised, so parameters of a model without it (its
+    fresh fine_proj added) give the same outputs; its kernel gets a gradient; other backbones are refused."""
+    base, skip = _cfg(), _cfg(centre_skip=True)
+    with pytest.raises(ValueError, match="centre_skip"):
+        _cfg(centre_skip=True, centre_stride=16)
+    p0 = jax.jit(lambda r: models.init(r, base))(jax.random.PRNGKey(0))
+    p1 = jax.jit(lambda r: models.init(r, skip))(jax.random.PRNGKey(0))
+    assert set(p1["centre_head"]) - set(p0["centre_head"]) == {"fine_proj"}
+    params = dict(p0, centre_head=dict(p0["centre_head"], fine_proj=p1["centre_head"]["fine_proj"]))
+    frame = dict(models.dummy_frame(base), lidar2img=jnp.asarray(syn.cameras(W, H)),
+                 images=jax.random.randint(jax.random.PRNGKey(1), models.dummy_frame(base)["images"].shape, 0, 255).astype(jnp.uint8))
+    a = jax.jit(lambda p: models.image_branch(p, base, frame))(p0)
+    b = jax.jit(lambda p: models.image_branch(p, skip, frame))(params)
+    np.testing.assert_allclose(np.asarray(b), np.asarray(a), rtol=1e-5, atol=1e-5)
+    g = jax.grad(lambda p: jnp.square(models.image_branch(p, skip, frame)[..., DEPTH]).sum())(params)
+    assert float(jnp.abs(g["centre_head"]["fine_proj"]["kernel"]).sum()) > 0

@@ -233,6 +233,13 @@ def centre_f1() -> Config:
     return cfg.replace(name="centre_f1", model=cfg.model.replace(**CENTRE_MODEL))
 
 
+def centre_f0() -> Config:
+    """The image branch of centre_f1 alone (``train.image_only``; --init a centre_f1 run or from nothing): backbone
+    + centre head on their own terms, B=4 single frames (0.51 s/step alone, 2.5x the samples per second of centre_f1), the decoder's parameters untouched."""
+    cfg = centre_f1()
+    return cfg.replace(name="centre_f0", train=cfg.train.replace(image_only=True, batch_size=4))
+
+
 def centre_f3() -> Config:
     """speedrun_f3 + CENTRE_MODEL, --init a centre_f1 run."""
     cfg = speedrun_f3()
@@ -307,7 +314,7 @@ def paper_f_f3() -> Config:
 
 
 CONFIGS.update(f1=f1, f3=f3, f5=f5, shipped=shipped, shipped_f1=shipped_f1, shipped_f3=shipped_f3, gpu_f1=gpu_f1,
-               gpu_f3=gpu_f3, speedrun_f1=speedrun_f1, speedrun_f3=speedrun_f3, centre_f1=centre_f1, centre_f3=centre_f3, tiny_f1=tiny_f1, tiny_f3=tiny_f3, paper_s_f1=paper_s_f1, paper_s_f3=paper_s_f3,
+               gpu_f3=gpu_f3, speedrun_f1=speedrun_f1, speedrun_f3=speedrun_f3, centre_f0=centre_f0, centre_f1=centre_f1, centre_f3=centre_f3, tiny_f1=tiny_f1, tiny_f3=tiny_f3, paper_s_f1=paper_s_f1, paper_s_f3=paper_s_f3,
                paper_f_f1=paper_f_f1, paper_f_f3=paper_f_f3)
 
 def override(cfg: Config, **kw) -> Config:

@@ -117,6 +117,8 @@ class ModelConfig(_Replace):
     centre_head: bool = False
     centre_stride: int = 8             # 8 or 16
     centre_owners: int = 2             # A slots per location (nearest owner first)
+    centre_skip: bool = False          # the centre head also reads the backbone's stride-8 stage (an FPN lateral,
+                                       # zero-initialised; small_cnn only): without it it sees stride-16 features
     # pfjax option (MV2D / Far3D image proposals, DINO's query selection): the last num_proposals of the
     # num_queries fresh queries take their reference points from the centre head's top-scoring slots of the
     # frame, lifted to 3-D by its depth and offset (needs centre_head); the rest stay learned.
@@ -135,6 +137,10 @@ class ModelConfig(_Replace):
             raise ValueError("config fields centre_head=True and aux_2d=True: the centre head replaces the aux 2-D head")
         if self.centre_head and self.centre_stride not in (4, 8, 16):
             raise ValueError(f"config field centre_stride={self.centre_stride!r}: use 4, 8 or 16")
+        if self.centre_skip and not (self.centre_head and self.centre_stride == 8 and self.backbone.name == "small_cnn"):
+            raise ValueError("config field centre_skip=True: needs centre_head=True, centre_stride=8 and the "
+                             f"small_cnn backbone (got centre_head={self.centre_head}, centre_stride="
+                             f"{self.centre_stride}, backbone {self.backbone.name!r})")
         if self.num_proposals and not (self.centre_head and 0 < self.num_proposals <= self.num_queries):
             raise ValueError(f"config field num_proposals={self.num_proposals!r}: needs centre_head=True and at most "
                              f"num_queries={self.num_queries}")
@@ -164,6 +170,10 @@ class TrainConfig(_Replace):
     """Training-stage settings; the training code (pfjax/train) owns and extends this section."""
     stage: str = "f3"                  # f1 (single-frame detector) | f3 (3-frame clips) | f5 (5-frame clips, released code)
     clip_len: int = 3                  # frames per clip (f1: 1)
+    # pfjax option (not in PF-Track, whose backbone comes pretrained on monocular 3-D detection, FCOS3D): train
+    # the image branch alone (backbone + centre head on their centre and LiDAR depth terms; needs
+    # model.centre_head); every other parameter stays as it is, no decoder runs (an image-only step is ~10x cheaper).
+    image_only: bool = False
     batch_size: int = 2                # B clips per step (global, over all devices)
     total_steps: int = 2000            # schedule length; `pfjax train --steps` overrides
     split: str = "train"
@@ -215,3 +225,8 @@ class Config(_Replace):
     tracker: TrackerConfig = TrackerConfig()
     train: TrainConfig = TrainConfig()
     seed: int = 0
+
+    def __post_init__(self):
+        if self.train.image_only and not self.model.centre_head:
+            raise ValueError("config field image_only=True: trains the image branch on the centre head's terms, "
+                             "needs centre_head=True")

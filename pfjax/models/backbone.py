@@ -89,15 +89,19 @@ class SmallCNN(nn.Module):
     conv3x3: str = "matmul"            # "matmul": Conv3x3 | "xla": nn.Conv (same parameters)
 
     @nn.compact
-    def __call__(self, x):
+    def __call__(self, x, stride8: bool = False):
+        """-> [N, H/16, W/16, out_channels]; with ``stride8`` also the stride-8 stage's output [N, H/8, W/8, widths[1]]."""
         conv = {"matmul": Conv3x3, "xla": lambda w, name: nn.Conv(w, (3, 3), padding=1, name=name)}[self.conv3x3]
+        stages = []
         for i, (w, b) in enumerate(zip(self.widths, self.blocks)):
             x = nn.Dense(w, name=f"patch{i}")(space_to_depth(x, 4 if i == 0 else 2))
             x = nn.relu(nn.GroupNorm(num_groups=min(8, w), name=f"gn{i}")(x))
             for j in range(b):
                 y = conv(w, name=f"res{i}_{j}")(x)
                 x = nn.relu(x + nn.GroupNorm(num_groups=min(8, w), name=f"gn{i}_{j}")(y))
-        return nn.Dense(self.out_channels, name="proj")(x)
+            stages.append(x)
+        out = nn.Dense(self.out_channels, name="proj")(x)
+        return (out, stages[1]) if stride8 else out
 
 
 class Bottleneck(nn.Module):

@@ -67,17 +67,21 @@ def viewing_rays(lidar2img, h: int, w: int, stride: int):
 
 
 class CentreHead(nn.Module):
-    """(fmap [N, h16, w16, C], lidar2img [N, 4, 4]) -> [N, 2 h16, 2 w16, A * SLOT_FIELDS + 1]."""
+    """(fmap [N, h16, w16, C], lidar2img [N, 4, 4]) -> [N, 2 h16, 2 w16, A * SLOT_FIELDS + 1] (stride 8)."""
     owners: int = 2
     width: int = 64
     stride: int = 8
 
     @nn.compact
-    def __call__(self, fmap, lidar2img):
+    def __call__(self, fmap, lidar2img, fine=None):
+        """``fine`` [N, h, w, C8]: the backbone's stride-8 features (``model.centre_skip``), added through a
+        zero-initialised projection (a model trained without them starts where it was)."""
         n, h16, w16, _ = fmap.shape
         up = 16 // self.stride
         x = nn.Dense(self.width, name="in_proj")(fmap)
         x = jnp.repeat(jnp.repeat(x, up, 1), up, 2)                              # [N, h, w, width]
+        if fine is not None:
+            x = x + nn.Dense(self.width, kernel_init=nn.initializers.zeros, name="fine_proj")(fine)
         h, w = x.shape[1:3]
         dirs, origin = viewing_rays(lidar2img, h, w, self.stride)
         ray = jnp.concatenate([dirs, jnp.broadcast_to(origin[:, None, None] / 10.0, dirs.shape)], -1)

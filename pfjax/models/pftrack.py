@@ -96,6 +96,21 @@ class PFTrack(nn.Module):
             self.motion_head = MotionHead(md, max(1, min(c.num_heads, md // 8)), c.motion_ffn_dim or c.ffn_dim,
                                           c.dropout, c.num_motion_layers, c.fut_len, c.reasoning_layers, c.layer_norm_eps)
 
+    def image_branch(self, images, lidar2img):
+        """The image side alone: images uint8 [N, H, W, 3], lidar2img [N, 4, 4] -> the centre head's output
+        [N, h', w', A * 20 + 1] (``model.centre_head``; train.image_only trains this on its own)."""
+        return self._image_features(images, lidar2img)[1]
+
+    def _image_features(self, images, lidar2img):
+        """-> (fmap [N, h, w, C] stride 16, centre head output or None)."""
+        c = self.cfg
+        if c.centre_skip:
+            feat, fine = self.backbone(normalize_images(images), stride8=True)
+        else:
+            feat, fine = self.backbone(normalize_images(images)), None
+        fmap = self.input_proj(feat)
+        return fmap, (self.centre_head(fmap, lidar2img, fine) if c.centre_head else None)
+
     def __call__(self, images, lidar2img, track_feat, track_ref, track_queue, track_queue_mask,
                  track_valid, train=False, dn_ref=None, dn_valid=None):
         """images uint8 [N, H, W, 3], lidar2img [N, 4, 4]; track_* [K, ...] (sanitised by the
@@ -105,16 +120,15 @@ class PFTrack(nn.Module):
         pc = tuple(c.pc_range)
         M, K, C = c.num_queries, track_feat.shape[0], c.embed_dim
         # Camera tokens with PETR 3-D position embedding (keys only).
-        fmap = self.input_proj(self.backbone(normalize_images(images)))    # [N, h, w, C]
+        fmap, centre_out = self._image_features(images, lidar2img)    # [N, h, w, C]; [N, h', w', A * 20 + 1]
         n, h, w, _ = fmap.shape
         mem_pos = self.position_embedding(lidar2img.astype(jnp.float32), h, w)
         if c.multiview_pe:
             mem_pos = mem_pos + self.multiview_embedding(n, h, w)
-        image_logits = centre_out = None
+        image_logits = None
         if c.aux_2d:   # [N, h, w, 10 + 1]
             image_logits = self.aux_2d_head(fmap)
-        if c.centre_head:   # [N, h', w', A * 20 + 1]; its read-out replaces the aux 2-D head's for point sampling
-            centre_out = self.centre_head(fmap, lidar2img)
+        if c.centre_head:   # its read-out replaces the aux 2-D head's for point sampling
             image_logits = read_out(centre_out, c.centre_owners)
         memory, mem_pos = fmap.reshape(n * h * w, C), mem_pos.reshape(n * h * w, C)
         # Queries: [M fresh ; K track slots].
@@ -220,6 +234,11 @@ def init(rng, cfg):
     variables = PFTrack(cfg.model).init({"params": fast_key(rng)}, frame["images"], frame["lidar2img"],
                                         *dummy_track_inputs(cfg), train=False)
     return variables["params"]
+
+
+def image_branch(params, cfg, frame):
+    """Backbone + centre head of one frame -> centre head output [N, h', w', A * 20 + 1] (no decoder)."""
+    return PFTrack(cfg.model).apply({"params": params}, frame["images"], frame["lidar2img"], method="image_branch")
 
 
 def apply_model(params, cfg, frame, track_feat, track_ref, track_queue, track_queue_mask,

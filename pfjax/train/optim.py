@@ -1,5 +1,6 @@
 """Optimiser of docs/METHOD.md §6.6: AdamW (lr 2e-4, wd 0.01), 500-step linear warmup + cosine,
-global-norm clip 35, backbone lr x0.1 — all optax.
+global-norm clip 35, backbone lr x0.1 — all optax. With ``train.image_only`` every parameter outside the
+image branch (``IMAGE_BRANCH``) is frozen (no update, no weight decay).
 
 ``make_optimizer(tcfg, total_steps)`` -> ``optax.GradientTransformation``. Parameters whose
 path contains ``backbone`` (the image backbone + neck) get ``backbone_lr_mult`` of the
@@ -18,10 +19,17 @@ def schedule(*, lr: float, warmup_steps: int, total_steps: int, final_ratio: flo
         decay_steps=max(total_steps, warmup_steps + 1), end_value=lr * final_ratio)
 
 
-def param_labels(params, backbone_key: str = "backbone"):
-    """Pytree of 'backbone' | 'rest' labels, by whether a path names the backbone."""
+# The image branch's top-level parameters (what ``train.image_only`` trains; pfjax.models.pftrack.image_branch).
+IMAGE_BRANCH = ("backbone", "input_proj", "centre_head")
+
+
+def param_labels(params, backbone_key: str = "backbone", image_only: bool = False):
+    """Pytree of 'backbone' | 'rest' labels, by whether a path names the backbone; with ``image_only``
+    every parameter outside IMAGE_BRANCH is 'frozen'."""
     def label(path, _):
         names = [str(getattr(k, "key", getattr(k, "name", getattr(k, "idx", k)))) for k in path]
+        if image_only and names[0] not in IMAGE_BRANCH:
+            return "frozen"
         return "backbone" if any(backbone_key in n for n in names) else "rest"
     return jax.tree_util.tree_map_with_path(label, params)
 
@@ -32,7 +40,10 @@ def make_optimizer(tcfg, total_steps: int):
         return optax.adamw(schedule(lr=tcfg.lr * mult, warmup_steps=tcfg.warmup_steps,
                                     total_steps=total_steps), weight_decay=tcfg.weight_decay)
     transforms = {"backbone": adamw(tcfg.backbone_lr_mult), "rest": adamw(1.0)}
+    image_only = getattr(tcfg, "image_only", False)
+    if image_only:
+        transforms["frozen"] = optax.set_to_zero()
     return optax.chain(
         optax.clip_by_global_norm(tcfg.grad_clip),
-        optax.multi_transform(transforms, param_labels),
+        optax.multi_transform(transforms, lambda params: param_labels(params, image_only=image_only)),
     )

@@ -101,6 +101,19 @@ def frame_loss(outputs, live, slot_gt, targets, cfg, lidar2img=None):
     return terms, refined_index, refined["num_pos"]
 
 
+def image_clip_loss(params, cfg, clip):
+    """``train.image_only``: the centre head's terms of every frame of a clip, from the image branch alone
+    (pfjax.models.pftrack.image_branch) -> (loss, aux) shaped as ``clip_loss``'s (decoder terms zero)."""
+    def frame(frame, targets):
+        return centre_term(models.image_branch(params, cfg, frame), targets, frame["lidar2img"], cfg)
+    terms = {k: v.sum() for k, v in jax.vmap(frame)(clip["frames"], clip["targets"]).items()}
+    zero = jnp.zeros((), jnp.float32)
+    terms = {k: terms.get(k, zero) for k in LOSS_TERMS}
+    aux = dict(terms, num_pos=jnp.zeros((), jnp.int32), num_tracks=jnp.zeros((), jnp.int32), centre_err_sum=zero,
+               centre_err_max=zero, overflow=jnp.zeros((), bool))
+    return sum(terms.values()), aux
+
+
 def clip_loss(params, cfg, clip, rng):
     """One clip ({"frames": [L, ...], "targets": [L, ...]}) -> (loss, aux).
 
@@ -109,6 +122,8 @@ def clip_loss(params, cfg, clip, rng):
     assignment + losses -> write the matched queries."""
     from pfjax.tracker import init_state, propagate
 
+    if cfg.train.image_only:
+        return image_clip_loss(params, cfg, clip)
     num_frames = clip["frames"]["images"].shape[0]
 
     def body(carry, xs):
