@@ -235,7 +235,8 @@ def centre_f1() -> Config:
 
 def centre_f0() -> Config:
     """The image branch of centre_f1 alone (``train.image_only``; --init a centre_f1 run or from nothing): backbone
-    + centre head on their own terms, B=4 single frames (0.51 s/step alone, 2.5x the samples per second of centre_f1), the decoder's parameters untouched."""
+    + centre head on their own terms, B=4 single frames (0.51 s/step alone against centre_f1's 1.00 s at B=2: ~4x the frames per second), the decoder's
+    parameters untouched. BENCHMARKS.md "Depth first" measures it at equal wall time."""
     cfg = centre_f1()
     return cfg.replace(name="centre_f0", train=cfg.train.replace(image_only=True, batch_size=4))
 
