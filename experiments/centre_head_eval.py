@@ -5,7 +5,10 @@
    centre against the true depth; median |error| and median relative error by true depth
    (0-10 / 10-20 / 20-35 / 35-60 m), and its bias: the median of log(head / true depth), > 0 too far;
 2. **proposal recall**: the share of scored boxes with one of the frame's top-k lifted proposals (the
-   queries' reference points, ``lift_proposals``) within 2 m (boxes at 0-30 m) and 4 m (30-60 m), xy;
+   queries' reference points, ``lift_proposals``) within 2 m (boxes at 0-30 m) and 4 m (30-60 m), xy,
+   and why the others are missed (``miss_causes``): no camera's image holds their centre, the best slot
+   under their centre lifts within the radius but is not among the top k (ranking), or it lifts beyond
+   the radius (localisation);
 3. **the image head alone as a detector**: the top-k slots decoded as boxes (centre, size, yaw,
    velocity, class, score = max class probability), same-class centres closer than ``NMS_RADIUS``
    suppressed (CenterPoint's circle NMS), written as a detection submission and scored by the
@@ -14,7 +17,8 @@
     python experiments/centre_head_eval.py --checkpoint runs/probe/f1 --dataroot worlds/easy_4243 \\
         --split val --out runs/probe/centre_eval
 
-Writes OUT/image_head_detection.json (the submission) and OUT/centre_head_eval.json (every number).
+Writes OUT/image_head_detection.json (the submission; not with ``--frames``, which leaves keyframes
+unscored) and OUT/centre_head_eval.json (every number).
 Results: BENCHMARKS.md "Time to track".
 """
 from __future__ import annotations
@@ -42,18 +46,33 @@ def circle_nms(centres, labels, scores, radius):
     return np.asarray(keep, int)
 
 
-def depth_at_centres(slots, lidar2img, gt_boxes, stride: int):
-    """-> [P, 2] (true depth, head depth) for every (camera, box) whose centre is in that camera's image."""
+def at_centres(slots, lidar2img, gt_boxes, stride: int):
+    """For every (camera, box) pair whose centre is in that camera's image: -> (box index [P], true depth [P],
+    the best-scoring slot under the centre [P, 20], that slot lifted to 3-D [P, 3] (LiDAR frame))."""
     from sampling_signal import tokens_under
 
-    from pfjax.models.centre_head import DEPTH, NUM_CLASSES
+    from pfjax.models.centre_head import NUM_CLASSES, _decode
 
     n, h, w = slots.shape[:3]
     row, col, d, seen = tokens_under(lidar2img, gt_boxes[:, [0, 1, 4]].astype(np.float64), h, w, stride)
     cam, g = np.nonzero(seen)
-    at = slots[cam, row[cam, g], col[cam, g]]                                              # [P, A, 20]
-    best = at[..., :NUM_CLASSES].max(-1).argmax(-1)
-    return np.stack([d[cam, g], np.exp(at[np.arange(len(best)), best, DEPTH])], -1)
+    r, c = row[cam, g], col[cam, g]
+    at = slots[cam, r, c]                                                                  # [P, A, 20]
+    best = at[np.arange(len(cam)), at[..., :NUM_CLASSES].max(-1).argmax(-1)]                # [P, 20]
+    cell = (np.stack([c, r], -1) + 0.5) * stride                                           # [P, 2] pixels (u, v)
+    lifted = _decode(best, cell, np.linalg.inv(lidar2img)[cam], stride)["centre"]
+    return g, d[cam, g], best, np.asarray(lifted, np.float64).reshape(-1, 3)
+
+
+def miss_causes(hit, seen, slot_gap, radius: float):
+    """Scored boxes [G]: hit (a proposal within ``radius``), seen (some camera's image holds the centre),
+    slot_gap (xy metres from the box to the best slot under its centre, lifted; inf where unseen) -> the
+    shares of all G: hit, unseen, not_ranked (missed, though its centre slot lifts within the radius: the
+    top-k passed it over), misplaced (missed, its centre slot lifts beyond the radius)."""
+    miss = ~hit
+    share = (lambda m: float(m.mean())) if len(hit) else (lambda m: float("nan"))
+    return dict(hit=share(hit), unseen=share(miss & ~seen), not_ranked=share(miss & seen & (slot_gap < radius)),
+                misplaced=share(miss & seen & (slot_gap >= radius)))
 
 
 def main(argv=None):
@@ -73,7 +92,7 @@ def main(argv=None):
     from pfjax.data import load_scenes, loader_config
     from pfjax.eval.detection import evaluate_detection
     from pfjax.eval.export import detection_submission
-    from pfjax.models.centre_head import lift_proposals, split_outputs
+    from pfjax.models.centre_head import DEPTH, lift_proposals, split_outputs
     from pfjax.models.load import load_model
     from pfjax.models.pftrack import frame_forward
     from pfjax.tracker.state import init_state
@@ -102,12 +121,15 @@ def main(argv=None):
         for t in range(sc.num_frames) if not args.frames else range(min(args.frames, sc.num_frames)):
             slots, props = jax.device_get(head(model.params, {key: v[t] for key, v in frames.items()}))
             gt = np.nan_to_num(sc.gt_boxes[t][mask[t]])
-            depth.append(depth_at_centres(slots, sc.lidar2img[t].astype(np.float64), gt, m.centre_stride))
+            g, true_depth, best, lifted = at_centres(slots, sc.lidar2img[t].astype(np.float64), gt, m.centre_stride)
+            depth.append(np.stack([true_depth, np.exp(best[:, DEPTH])], -1))
             if len(gt):
                 dist = np.hypot(gt[:, 0], gt[:, 1])
                 gap = np.linalg.norm(gt[:, None, :2] - props["centre"][None, :, :2], axis=-1).min(1)
-                near.append(gap[dist < 30] < 2.0)
-                far.append(gap[(dist >= 30) & (dist < 60)] < 4.0)
+                slot_gap = np.full(len(gt), np.inf)
+                np.minimum.at(slot_gap, g, np.hypot(*(lifted[:, :2] - gt[g, :2]).T))
+                for rows, sel, radius in ((near, dist < 30, 2.0), (far, (dist >= 30) & (dist < 60), 4.0)):
+                    rows.append(np.stack([gap[sel] < radius, np.isfinite(slot_gap[sel]), slot_gap[sel]], -1))
             score = 1 / (1 + np.exp(-props["logits"].max(-1)))
             labels = props["logits"].argmax(-1)
             keep = circle_nms(props["centre"], labels, score, NMS_RADIUS)
@@ -125,22 +147,32 @@ def main(argv=None):
                                             median_rel=float(np.median(err[sel] / depth[sel, 0])) if sel.any() else None,
                                             median_log_ratio=float(np.median(np.log(depth[sel, 1] / depth[sel, 0])))
                                             if sel.any() else None)
-    near, far = np.concatenate(near), np.concatenate(far)
-    res["proposal_recall"] = {"0-30 m within 2 m": float(near.mean()), "30-60 m within 4 m": float(far.mean()),
+    near, far = (np.concatenate(v) if v else np.zeros((0, 3)) for v in (near, far))  # [G, 3]: hit, seen, slot gap (m)
+    res["proposal_recall"] = {"0-30 m within 2 m": float(near[:, 0].mean()), "30-60 m within 4 m": float(far[:, 0].mean()),
                               "boxes 0-30 m": int(len(near)), "boxes 30-60 m": int(len(far))}
+    res["proposal_misses"] = {b: miss_causes(v[:, 0] > 0, v[:, 1] > 0, v[:, 2], r)
+                              for b, v, r in (("0-30 m", near, 2.0), ("30-60 m", far, 4.0))}
     args.out.mkdir(parents=True, exist_ok=True)
-    sub = detection_submission(scenes, outputs)
-    (args.out / "image_head_detection.json").write_text(json.dumps(sub))
-    met = evaluate_detection(args.dataroot, args.version, args.split, sub)
-    res["image_head"] = {key: met[key] for key in ("mean_ap", "nd_score")}
-    res["image_head"]["car_ap_1m"] = met["label_aps"]["car"][1.0]
-    res["image_head"]["mean_dist_aps"] = met.get("mean_dist_aps")
+    whole = all(len(o["valid"]) == sc.num_frames for o, sc in zip(outputs, scenes))
+    if whole:   # the devkit scores every keyframe of the split: not with --frames cutting scenes short
+        sub = detection_submission(scenes, outputs)
+        (args.out / "image_head_detection.json").write_text(json.dumps(sub))
+        met = evaluate_detection(args.dataroot, args.version, args.split, sub)
+        res["image_head"] = {key: met[key] for key in ("mean_ap", "nd_score")}
+        res["image_head"]["car_ap_1m"] = met["label_aps"]["car"][1.0]
+        res["image_head"]["mean_dist_aps"] = met.get("mean_dist_aps")
     print(f"{model.source} on {args.dataroot} {args.split}, k={k}")
     print("  depth at GT centres: " + ", ".join(f"{b} {v['median_abs']:.2f} m / rel {v['median_rel']:.3f}, bias {v['median_log_ratio']:+.3f} (n={v['n']})"
                                                 for b, v in res["depth"].items() if v["n"]))
-    print(f"  proposal recall: {near.mean():.3f} of {len(near)} boxes at 0-30 m within 2 m, "
-          f"{far.mean():.3f} of {len(far)} at 30-60 m within 4 m")
-    print(f"  image head alone: mAP {met['mean_ap']:.4f}, NDS {met['nd_score']:.4f}, car AP@1m {res['image_head']['car_ap_1m']:.4f}")
+    print(f"  proposal recall: {near[:, 0].mean():.3f} of {len(near)} boxes at 0-30 m within 2 m, "
+          f"{far[:, 0].mean():.3f} of {len(far)} at 30-60 m within 4 m")
+    for b, v in res["proposal_misses"].items():
+        print(f"  missed at {b}: centre in no image {v['unseen']:.3f}, centre slot close but not proposed "
+              f"{v['not_ranked']:.3f}, centre slot too far {v['misplaced']:.3f}")
+    if whole:
+        print(f"  image head alone: mAP {met['mean_ap']:.4f}, NDS {met['nd_score']:.4f}, car AP@1m {res['image_head']['car_ap_1m']:.4f}")
+    else:
+        print(f"  image head alone: not scored (--frames {args.frames} leaves keyframes of the split without boxes)")
     if args.detector and args.detector.is_file():   # a metrics_summary.json or an experiments/speedrun.py probe.json
         d = json.loads(args.detector.read_text())
         res["detector"] = dict(mean_ap=d.get("mean_ap", d.get("mAP")), nd_score=d.get("nd_score", d.get("NDS")))

@@ -330,3 +330,69 @@ def test_refinement_gap_reports_every_stage_and_measures_distance_like_scipy(tin
     rng = np.random.default_rng(0)
     c, g = rng.normal(0, 20, (30, 3)), rng.normal(0, 20, (7, 2))
     np.testing.assert_allclose(refinement_gap.gaps_to_gt(c, g), cdist(c[:, :2], g).min(1))
+
+
+def _pinhole(f=100.0, cx=80.0, cy=40.0):
+    """lidar2img [1, 4, 4] of a camera at the LiDAR origin looking along +x (x right = -y, y down = -z)."""
+    k = np.array([[f, 0, cx, 0], [0, f, cy, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]])
+    r = np.array([[0, -1, 0, 0], [0, 0, -1, 0], [1, 0, 0, 0], [0, 0, 0, 1.0]])
+    return (k @ r)[None]
+
+
+def test_centre_head_eval_lifts_the_best_slot_under_each_centre_back_to_the_box():
+    """at_centres: the pair of every box in view (none for one behind the camera), the higher-scoring of
+    the two slots under the centre, and that slot lifted to 3-D lands on the box when its depth and sub-cell
+    offset are the true ones (the projection inverted by hand, independently of pfjax's geometry)."""
+    import centre_head_eval as che
+    from pfjax.models.centre_head import DEPTH, OFFSET
+
+    stride, h, w = 8, 10, 20
+    lidar2img = _pinhole()
+    box = np.zeros((2, 10))
+    box[0, [0, 1, 4]] = 20.0, 3.0, 0.5       # in view: u = 80 - 100 * 3 / 20 = 65, v = 40 - 100 * 0.5 / 20 = 37.5
+    box[1, [0, 1, 4]] = -10.0, 0.0, 0.0      # behind the camera
+    u, v = 65.0, 37.5
+    r, c = int(v // stride), int(u // stride)
+    slots = np.full((1, h, w, 2, 20), -5.0)
+    slots[0, r, c, 0, DEPTH] = np.log(5.0)                 # a worse-scoring slot with the wrong depth
+    slots[0, r, c, 1, 0] = 5.0
+    slots[0, r, c, 1, DEPTH] = np.log(20.0)
+    slots[0, r, c, 1, OFFSET] = (u - (c + 0.5) * stride) / stride, (v - (r + 0.5) * stride) / stride
+    g, depth, best, lifted = che.at_centres(slots, lidar2img, box, stride)
+    assert g.tolist() == [0] and depth.tolist() == pytest.approx([20.0])
+    np.testing.assert_array_equal(best, slots[0, r, c, 1][None])
+    np.testing.assert_allclose(lifted, box[:1, [0, 1, 4]], atol=1e-4)
+
+
+def test_centre_head_eval_miss_causes_split_every_box_once():
+    """Each box is a hit or one of three misses: no image holds its centre, its centre slot lifts within
+    the radius but was not proposed, or beyond it; the shares sum to 1."""
+    import centre_head_eval as che
+
+    hit = np.array([True, False, False, False, True])
+    seen = np.array([True, False, True, True, True])
+    slot_gap = np.array([0.5, np.inf, 1.0, 3.0, 9.0])
+    m = che.miss_causes(hit, seen, slot_gap, 2.0)
+    assert m == pytest.approx(dict(hit=0.4, unseen=0.2, not_ranked=0.2, misplaced=0.2))
+    assert sum(m.values()) == pytest.approx(1.0)
+
+
+def test_centre_head_eval_runs_and_its_misses_account_for_the_recall(tiny_world, tmp_path, capsys):
+    """experiments/centre_head_eval.py on a random tiny model with the centre head: depth, recall, the miss
+    causes (hit + misses = 1 per range) and the image head's devkit scores, printed and written; with
+    --frames the devkit is not run on a partial submission."""
+    import centre_head_eval as che
+
+    args = random_model_args(tmp_path, "tiny:centre_head=True,num_proposals=4,point_sampling=True", tiny_world)
+    assert che.main(args + ["--out", str(tmp_path / "eval")]) == 0
+    out = capsys.readouterr().out
+    assert "proposal recall:" in out and "missed at 0-30 m" in out and "image head alone: mAP" in out, out
+    assert (tmp_path / "eval" / "image_head_detection.json").is_file()
+    res = json.loads((tmp_path / "eval" / "centre_head_eval.json").read_text())
+    for b, m in res["proposal_misses"].items():
+        if not math.isnan(m["hit"]):
+            assert sum(m.values()) == pytest.approx(1.0), (b, m)
+    assert res["proposal_misses"]["0-30 m"]["hit"] == pytest.approx(res["proposal_recall"]["0-30 m within 2 m"], nan_ok=True)
+    assert che.main(args + ["--frames", "1", "--out", str(tmp_path / "part")]) == 0
+    assert "image head alone: not scored" in capsys.readouterr().out
+    assert not (tmp_path / "part" / "image_head_detection.json").exists()
