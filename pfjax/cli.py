@@ -204,10 +204,10 @@ def entry() -> None:
 def _close_bars() -> None:
     """Finish every open progress bar (each ends its line), so a message printed next has a line of
     its own and no bar is redrawn under it later."""
-    tqdm_module = sys.modules.get("tqdm")
-    if tqdm_module is None:
+    tqdm_class = getattr(sys.modules.get("tqdm"), "tqdm", None)   # None too while tqdm is still being imported
+    if tqdm_class is None:
         return
-    for bar in list(getattr(tqdm_module.tqdm, "_instances", ())):
+    for bar in list(getattr(tqdm_class, "_instances", ())):
         try:
             bar.close()
         except Exception:  # pragma: no cover - a bar that cannot draw must not hide the message

@@ -163,3 +163,14 @@ def test_interrupted_in_its_first_seconds(tiny_world, tmp_path, command):
             if command == "demo" and (out / "pfjax-demo.json").exists():
                 import json
                 assert json.loads((out / "pfjax-demo.json").read_text())["status"] == "interrupted", where
+
+
+def test_closing_bars_while_tqdm_is_still_being_imported(monkeypatch):
+    """A SIGINT can land inside ``import tqdm`` (seen at 2 s into the demo): the handler's bar cleanup then
+    finds a module in sys.modules without its ``tqdm`` class yet, and must leave it alone, not raise."""
+    import types
+
+    from pfjax import cli
+
+    monkeypatch.setitem(sys.modules, "tqdm", types.ModuleType("tqdm"))
+    cli._close_bars()
