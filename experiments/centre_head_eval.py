@@ -51,7 +51,7 @@ def at_centres(slots, lidar2img, gt_boxes, stride: int):
     the best-scoring slot under the centre [P, 20], that slot lifted to 3-D [P, 3] (LiDAR frame))."""
     from sampling_signal import tokens_under
 
-    from pfjax.models.centre_head import NUM_CLASSES, _decode
+    from pfjax.models.centre_head import NUM_CLASSES, _decode, grid_centres
 
     n, h, w = slots.shape[:3]
     row, col, d, seen = tokens_under(lidar2img, gt_boxes[:, [0, 1, 4]].astype(np.float64), h, w, stride)
@@ -59,16 +59,18 @@ def at_centres(slots, lidar2img, gt_boxes, stride: int):
     r, c = row[cam, g], col[cam, g]
     at = slots[cam, r, c]                                                                  # [P, A, 20]
     best = at[np.arange(len(cam)), at[..., :NUM_CLASSES].max(-1).argmax(-1)]                # [P, 20]
-    cell = (np.stack([c, r], -1) + 0.5) * stride                                           # [P, 2] pixels (u, v)
+    cell = np.asarray(grid_centres(h, w, stride))[r, c]                                    # [P, 2] pixels (u, v)
     lifted = _decode(best, cell, np.linalg.inv(lidar2img)[cam], stride)["centre"]
     return g, d[cam, g], best, np.asarray(lifted, np.float64).reshape(-1, 3)
 
 
-def miss_causes(hit, seen, slot_gap, radius: float):
-    """Scored boxes [G]: hit (a proposal within ``radius``), seen (some camera's image holds the centre),
-    slot_gap (xy metres from the box to the best slot under its centre, lifted; inf where unseen) -> the
-    shares of all G: hit, unseen, not_ranked (missed, though its centre slot lifts within the radius: the
-    top-k passed it over), misplaced (missed, its centre slot lifts beyond the radius)."""
+def miss_causes(gap, slot_gap, radius: float):
+    """Scored boxes [G]: gap (xy metres to the nearest proposal), slot_gap (xy metres from the box to the best
+    slot under its centre, lifted; inf where no camera's image holds the centre) -> the shares of all G: hit
+    (a proposal within ``radius``), unseen (missed, its centre in no image), not_ranked (missed, though its
+    centre slot lifts within the radius: the top-k passed it over), misplaced (missed, its centre slot lifts
+    beyond the radius)."""
+    hit, seen = gap < radius, np.isfinite(slot_gap)
     miss = ~hit
     share = (lambda m: float(m.mean())) if len(hit) else (lambda m: float("nan"))
     return dict(hit=share(hit), unseen=share(miss & ~seen), not_ranked=share(miss & seen & (slot_gap < radius)),
@@ -128,8 +130,8 @@ def main(argv=None):
                 gap = np.linalg.norm(gt[:, None, :2] - props["centre"][None, :, :2], axis=-1).min(1)
                 slot_gap = np.full(len(gt), np.inf)
                 np.minimum.at(slot_gap, g, np.hypot(*(lifted[:, :2] - gt[g, :2]).T))
-                for rows, sel, radius in ((near, dist < 30, 2.0), (far, (dist >= 30) & (dist < 60), 4.0)):
-                    rows.append(np.stack([gap[sel] < radius, np.isfinite(slot_gap[sel]), slot_gap[sel]], -1))
+                for rows, sel in ((near, dist < 30), (far, (dist >= 30) & (dist < 60))):
+                    rows.append(np.stack([gap[sel], slot_gap[sel]], -1))
             score = 1 / (1 + np.exp(-props["logits"].max(-1)))
             labels = props["logits"].argmax(-1)
             keep = circle_nms(props["centre"], labels, score, NMS_RADIUS)
@@ -147,11 +149,11 @@ def main(argv=None):
                                             median_rel=float(np.median(err[sel] / depth[sel, 0])) if sel.any() else None,
                                             median_log_ratio=float(np.median(np.log(depth[sel, 1] / depth[sel, 0])))
                                             if sel.any() else None)
-    near, far = (np.concatenate(v) if v else np.zeros((0, 3)) for v in (near, far))  # [G, 3]: hit, seen, slot gap (m)
-    res["proposal_recall"] = {"0-30 m within 2 m": float(near[:, 0].mean()), "30-60 m within 4 m": float(far[:, 0].mean()),
+    near, far = (np.concatenate(v) if v else np.zeros((0, 2)) for v in (near, far))  # [G, 2]: gap, slot gap (m)
+    res["proposal_misses"] = {b: miss_causes(v[:, 0], v[:, 1], r) for b, v, r in (("0-30 m", near, 2.0), ("30-60 m", far, 4.0))}
+    res["proposal_recall"] = {"0-30 m within 2 m": res["proposal_misses"]["0-30 m"]["hit"],
+                              "30-60 m within 4 m": res["proposal_misses"]["30-60 m"]["hit"],
                               "boxes 0-30 m": int(len(near)), "boxes 30-60 m": int(len(far))}
-    res["proposal_misses"] = {b: miss_causes(v[:, 0] > 0, v[:, 1] > 0, v[:, 2], r)
-                              for b, v, r in (("0-30 m", near, 2.0), ("30-60 m", far, 4.0))}
     args.out.mkdir(parents=True, exist_ok=True)
     whole = all(len(o["valid"]) == sc.num_frames for o, sc in zip(outputs, scenes))
     if whole:   # the devkit scores every keyframe of the split: not with --frames cutting scenes short
@@ -164,8 +166,9 @@ def main(argv=None):
     print(f"{model.source} on {args.dataroot} {args.split}, k={k}")
     print("  depth at GT centres: " + ", ".join(f"{b} {v['median_abs']:.2f} m / rel {v['median_rel']:.3f}, bias {v['median_log_ratio']:+.3f} (n={v['n']})"
                                                 for b, v in res["depth"].items() if v["n"]))
-    print(f"  proposal recall: {near[:, 0].mean():.3f} of {len(near)} boxes at 0-30 m within 2 m, "
-          f"{far[:, 0].mean():.3f} of {len(far)} at 30-60 m within 4 m")
+    recall = res["proposal_recall"]
+    print(f"  proposal recall: {recall['0-30 m within 2 m']:.3f} of {len(near)} boxes at 0-30 m within 2 m, "
+          f"{recall['30-60 m within 4 m']:.3f} of {len(far)} at 30-60 m within 4 m")
     for b, v in res["proposal_misses"].items():
         print(f"  missed at {b}: centre in no image {v['unseen']:.3f}, centre slot close but not proposed "
               f"{v['not_ranked']:.3f}, centre slot too far {v['misplaced']:.3f}")

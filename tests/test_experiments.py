@@ -369,10 +369,9 @@ def test_centre_head_eval_miss_causes_split_every_box_once():
     the radius but was not proposed, or beyond it; the shares sum to 1."""
     import centre_head_eval as che
 
-    hit = np.array([True, False, False, False, True])
-    seen = np.array([True, False, True, True, True])
-    slot_gap = np.array([0.5, np.inf, 1.0, 3.0, 9.0])
-    m = che.miss_causes(hit, seen, slot_gap, 2.0)
+    gap = np.array([1.0, 3.0, 3.0, 3.0, 0.5])                 # hit, miss, miss, miss, hit
+    slot_gap = np.array([0.5, np.inf, 1.0, 3.0, 9.0])          # the second box's centre is in no image
+    m = che.miss_causes(gap, slot_gap, 2.0)
     assert m == pytest.approx(dict(hit=0.4, unseen=0.2, not_ranked=0.2, misplaced=0.2))
     assert sum(m.values()) == pytest.approx(1.0)
 
