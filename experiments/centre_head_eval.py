@@ -10,8 +10,8 @@
    under their centre lifts within the radius but is not among the top k (ranking), or it lifts beyond
    the radius (localisation);
 3. **the image head alone as a detector**: the top-k slots decoded as boxes (centre, size, yaw,
-   velocity, class, score = max class probability), same-class centres closer than ``NMS_RADIUS``
-   suppressed (CenterPoint's circle NMS), written as a detection submission and scored by the
+   velocity, class, score = max class probability), same-class centres closer than the config's
+   ``tracker.nms_radius`` (else ``NMS_RADIUS``) suppressed (CenterPoint's circle NMS, as the decoder's output), written as a detection submission and scored by the
    devkit-equal evaluator (mAP, NDS) beside the full detector's numbers when ``--detector`` gives them.
 
     python experiments/centre_head_eval.py --checkpoint runs/probe/f1 --dataroot worlds/easy_4243 \\
@@ -33,17 +33,8 @@ import numpy as np
 from target_coverage import scored_mask
 
 DEPTH_BINS = ((0, 10), (10, 20), (20, 35), (35, 60))
-# circle-NMS radius (m) by detection class: vehicles 2 m, the rest 0.75 m
-NMS_RADIUS = np.array([2.0, 2.0, 2.0, 2.0, 2.0, 0.75, 0.75, 0.75, 0.75, 0.75])
-
-
-def circle_nms(centres, labels, scores, radius):
-    """Greedy by score: a box is dropped when a kept box of its class lies within radius[label] (xy)."""
-    keep = []
-    for i in np.argsort(-scores, kind="stable"):
-        if all(labels[j] != labels[i] or np.hypot(*(centres[i, :2] - centres[j, :2])) >= radius[labels[i]] for j in keep):
-            keep.append(i)
-    return np.asarray(keep, int)
+# circle-NMS radius (m) by detection class when the model's config has no tracker.nms_radius: vehicles 2 m, the rest 0.75 m
+NMS_RADIUS = (2.0,) * 5 + (0.75,) * 5
 
 
 def at_centres(slots, lidar2img, gt_boxes, stride: int):
@@ -97,6 +88,7 @@ def main(argv=None):
     from pfjax.models.centre_head import DEPTH, lift_proposals, split_outputs
     from pfjax.models.load import load_model
     from pfjax.models.pftrack import frame_forward
+    from pfjax.tracker.detect import circle_nms
     from pfjax.tracker.state import init_state
 
     model = load_model(args.checkpoint, args.config)
@@ -105,6 +97,7 @@ def main(argv=None):
     if not m.centre_head:
         p.error(f"{model.source}: needs a model with the centre head (model.centre_head)")
     k = args.k or m.num_proposals or 250
+    radius = cfg.tracker.nms_radius or NMS_RADIUS
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         scenes = load_scenes(args.dataroot, args.version, args.split, loader_config(cfg, gt_capacity=256), progress=False)
@@ -134,9 +127,9 @@ def main(argv=None):
                     rows.append(np.stack([gap[sel], slot_gap[sel]], -1))
             score = 1 / (1 + np.exp(-props["logits"].max(-1)))
             labels = props["logits"].argmax(-1)
-            keep = circle_nms(props["centre"], labels, score, NMS_RADIUS)
+            order = np.argsort(-score, kind="stable")
             valid = np.zeros(k, bool)
-            valid[keep] = True
+            valid[order] = np.asarray(circle_nms(props["centre"][order, :2], labels[order], np.ones(k, bool), radius))
             per["boxes"].append(props["box"]), per["scores"].append(score), per["labels"].append(labels)
             per["ids"].append(np.full(k, -1)), per["valid"].append(valid)
         outputs.append({key: np.stack(v) for key, v in per.items()})

@@ -134,3 +134,54 @@ def test_detection_submission_is_valid(tiny_world, params):
     assert all(len(v) <= M for v in sub["results"].values())
     summary = evaluate_detection(root, version, "val", sub, tables=tables)
     assert 0.0 <= summary["mean_ap"] <= 1.0 and 0.0 <= summary["nd_score"] <= 1.0
+
+
+def _greedy_nms(xy, labels, valid, radius):
+    """Reference: CenterPoint's circle NMS as a plain loop over boxes, best first."""
+    kept = []
+    for i in range(len(xy)):
+        if valid[i] and all(labels[j] != labels[i] or np.hypot(*(xy[i] - xy[j])) >= radius[labels[i]] for j in kept):
+            kept.append(i)
+    return np.isin(np.arange(len(xy)), kept)
+
+
+def test_circle_nms_equals_greedy_loop():
+    from pfjax.tracker.detect import circle_nms
+    rng = np.random.default_rng(1)
+    radius = (3.0,) * 5 + (2.0,) * 5
+    nms = jax.jit(circle_nms, static_argnums=3)
+    for trial in range(5):
+        n = 60
+        xy = rng.uniform(-8, 8, (n, 2)).astype(np.float32)           # crowded: chains of suppression
+        labels = rng.integers(0, 10 if trial else 2, n).astype(np.int32)
+        valid = rng.random(n) > 0.1
+        got = np.asarray(nms(xy, labels, valid, radius))
+        want = _greedy_nms(xy, labels, valid, radius)
+        np.testing.assert_array_equal(got, want)
+        assert want.sum() < valid.sum()                                # something was suppressed
+
+
+def test_select_applies_nms_radius():
+    """tracker.nms_radius drops the lower-scored of two same-class boxes closer than the radius, and only those."""
+    from pfjax.tracker.detect import select
+    out = zero_outputs(CFG)
+    Q = out.refined_logits.shape[0]
+    logits = np.full((Q, 10), -20.0, np.float32)
+    logits[:4, 0] = [3.0, 2.0, 1.0, 0.5]              # four cars, best first
+    logits[4, 1] = 2.5                                # a truck on top of the best car
+    boxes = np.zeros((Q, 10), np.float32)
+    boxes[:, :2] = 50.0 + 10.0 * np.arange(Q)[:, None]    # the rest far apart
+    boxes[:5, :2] = [[0, 0], [1, 0], [5, 0], [5.5, 0], [0, 0.5]]
+    out = out.replace(refined_logits=logits, refined_boxes=boxes)
+    plain = jax.device_get(select(CFG, out, k_det=8))
+    assert plain["valid"].all()
+    det = jax.device_get(select(CFG.replace(tracker=CFG.tracker.replace(nms_radius=(2.0,) * 10)), out, k_det=8))
+    kept = {tuple(b[:2]) for b, v in zip(det["boxes"], det["valid"]) if v}
+    assert (1.0, 0.0) not in kept and (5.5, 0.0) not in kept       # the weaker car of each close pair
+    assert {(0.0, 0.0), (5.0, 0.0), (0.0, 0.5)} <= kept             # the truck is another class
+    assert det["valid"].sum() == 6
+
+
+def test_nms_radius_is_checked():
+    with pytest.raises(ValueError, match="nms_radius"):
+        CFG.tracker.replace(nms_radius=(1.0, 2.0))

@@ -225,12 +225,16 @@ def speedrun_f3() -> Config:
 # Depth first (docs/METHOD.md §9): the centre head replaces the aux 2-D head (targets every visible object owns,
 # dense LiDAR depth) and places most fresh queries (image proposals); speedrun_f1 otherwise.
 CENTRE_MODEL = dict(aux_2d=False, centre_head=True, num_proposals=250)
+# circle-NMS radii of the detector's output (tracker.nms_radius), m: vehicles 3, the rest 2; tuned on an easy
+# world of seed 4244 (not the scored 4243), BENCHMARKS.md "Depth first"
+CENTRE_NMS_RADIUS = (3.0,) * 5 + (2.0,) * 5
 
 
 def centre_f1() -> Config:
     """speedrun_f1 + CENTRE_MODEL: 300 fresh queries, 250 of them placed by the centre head each frame."""
     cfg = speedrun_f1()
-    return cfg.replace(name="centre_f1", model=cfg.model.replace(**CENTRE_MODEL))
+    return cfg.replace(name="centre_f1", model=cfg.model.replace(**CENTRE_MODEL),
+                       tracker=cfg.tracker.replace(nms_radius=CENTRE_NMS_RADIUS))
 
 
 def centre_f0() -> Config:

@@ -163,6 +163,15 @@ class TrackerConfig(_Replace):
     ego_rotate: bool = True            # rotate yaw/velocity/stored motion by ego motion (§4 option)
     drop_outside: bool = True          # a track whose propagated ref point leaves pc_range (x, y) dies
                                        # (pfjax: PETR clips such refs; the slot would leak otherwise)
+    # pfjax option, not in PF-Track (whose decoder output goes out without NMS): CenterPoint's circle NMS of the
+    # f1 detector's output (``pfjax track --task detection``): greedy by score, a box is dropped when a kept box of
+    # its class lies within nms_radius[label] metres (xy). One radius per detection class; () = off.
+    nms_radius: tuple = ()
+
+    def __post_init__(self):
+        if self.nms_radius and (len(self.nms_radius) != 10 or not all(r >= 0 for r in self.nms_radius)):
+            raise ValueError(f"config field nms_radius={self.nms_radius!r}: give 10 radii >= 0 (metres, one per "
+                             "detection class) or () for no NMS")
 
 
 @dataclasses.dataclass(frozen=True)

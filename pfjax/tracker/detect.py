@@ -9,7 +9,8 @@ track queries (every slot dead and masked), so only the M fresh detection querie
 anything, exactly as stage f1 trains. Their refined outputs, top ``k_det`` by score over all 10
 detection classes, come out in the tracker's fixed-shape output format (INTERFACES.md "Tracker
 outputs"): ``boxes [K,10]`` box code, ``scores``, ``labels`` (argmax class), ``ids`` (all -1),
-``forecast [K, fut_len, 2]`` (the motion head's future centres, as ``emit``), ``valid``. With
+``forecast [K, fut_len, 2]`` (the motion head's future centres, as ``emit``), ``valid`` (False too for
+a box ``circle_nms`` drops, with ``tracker.nms_radius``). With
 ``k_det > M`` the tail is padding (``valid`` False). Frames are independent: ``prev2cur`` and
 ``timestamp`` are not read (an empty state has nothing to propagate), so the order of the frames
 does not matter and any batch of frames (one scene or several) can go in one call.
@@ -33,6 +34,20 @@ from pfjax.tracker.state import init_state
 K_DET = 300
 
 
+def circle_nms(centres, labels, valid, radius):
+    """CenterPoint's circle NMS, fixed shape. centres [K, 2] xy, labels [K], valid [K], sorted best first;
+    radius: one per class (metres) -> valid [K] where a box is dropped when a kept box before it, of its
+    class, lies closer than its class's radius."""
+    k = centres.shape[0]
+    r = jnp.asarray(radius, jnp.float32)[jnp.clip(labels, 0, len(radius) - 1)]
+    close = (labels[:, None] == labels[None]) & (jnp.linalg.norm(centres[:, None] - centres[None], axis=-1) < r[None])
+    close &= jnp.arange(k)[:, None] < jnp.arange(k)[None]                          # [j, i]: j before i, near i
+
+    def keep_next(i, keep):
+        return keep.at[i].set(keep[i] & ~jnp.any(keep & close[:, i]))
+    return jax.lax.fori_loop(0, k, keep_next, valid)
+
+
 def select(cfg, out, k_det: int = K_DET) -> dict:
     """FrameOutputs of one frame -> the fresh queries' top ``k_det`` detections (fixed shape)."""
     M = cfg.model.num_queries
@@ -42,7 +57,10 @@ def select(cfg, out, k_det: int = K_DET) -> dict:
     boxes = out.refined_boxes[:M][idx]
     forecast = boxes[:, None, 0:2] + jnp.cumsum(out.motion[:M][idx], axis=1)
     valid = jnp.isfinite(top) & jnp.all(jnp.isfinite(boxes), axis=-1)
-    det = dict(boxes=boxes, scores=top, labels=out.labels[:M][idx],
+    labels = out.labels[:M][idx]
+    if cfg.tracker.nms_radius:
+        valid = circle_nms(boxes[:, :2], labels, valid, cfg.tracker.nms_radius)
+    det = dict(boxes=boxes, scores=top, labels=labels,
                ids=jnp.full((n,), -1, jnp.int32), forecast=forecast, valid=valid)
     if n < k_det:
         pad = k_det - n
