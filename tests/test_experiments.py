@@ -395,3 +395,67 @@ def test_centre_head_eval_runs_and_its_misses_account_for_the_recall(tiny_world,
     assert che.main(args + ["--frames", "1", "--out", str(tmp_path / "part")]) == 0
     assert "image head alone: not scored" in capsys.readouterr().out
     assert not (tmp_path / "part" / "image_head_detection.json").exists()
+
+
+def test_nms_sweep_applies_the_trackers_circle_nms_to_a_submission(tiny_world, tmp_path, capsys):
+    """experiments/nms_sweep.py: on GT boxes plus a weaker copy 0.5 m away, per sample it keeps exactly
+    what a plain greedy loop keeps (a copy goes at 1 m where its original stays), 0:0 keeps all, and it prints a row per candidate."""
+    import nms_sweep
+
+    from pfjax.eval.export import _ATTR_STILL
+    from pfjax.eval.gt import Tables
+
+    root, version = tiny_world
+    tables = Tables(root, version)
+    tokens = tables.split_sample_tokens("val")
+    gt = tables.load_gt(tokens, "detection")
+    results = {}
+    for tok in tokens:
+        results[tok] = []
+        for b in gt[tok]:
+            box = dict(sample_token=tok, translation=list(b.translation), size=list(b.size), rotation=list(b.rotation),
+                       velocity=[0.0, 0.0], detection_name=b.name, detection_score=0.9, attribute_name=_ATTR_STILL[b.name])
+            x, y, z = b.translation
+            results[tok] += [box, dict(box, translation=[x + 0.5, y, z], detection_score=0.5)]
+    sub = {"meta": {"use_camera": True, "use_lidar": False, "use_radar": False, "use_map": False,
+                    "use_external": False}, "results": results}
+    n = sum(len(v) for v in results.values())
+    assert n > 20
+    assert sum(len(v) for v in nms_sweep.apply_nms(sub, (0.0,) * 10)["results"].values()) == n
+    kept = nms_sweep.apply_nms(sub, (1.0,) * 10)["results"]
+    for tok, boxes in results.items():
+        boxes = sorted(boxes, key=lambda b: -b["detection_score"])
+        xy = np.array([b["translation"][:2] for b in boxes]).reshape(-1, 2)
+        names = [b["detection_name"] for b in boxes]
+        ref = []
+        for i in range(len(boxes)):
+            if all(names[j] != names[i] or np.hypot(*(xy[i] - xy[j])) >= 1.0 for j in ref):
+                ref.append(i)
+        assert kept[tok] == [boxes[i] for i in ref], tok
+        originals = {tuple(b["translation"]) for b in kept[tok] if b["detection_score"] == 0.9}
+        copies = [b for b in kept[tok] if b["detection_score"] == 0.5]
+        assert not any((b["translation"][0] - 0.5, *b["translation"][1:]) in originals for b in copies)
+    path = tmp_path / "sub.json"
+    path.write_text(json.dumps(sub))
+    assert nms_sweep.main(["--results", str(path), "--dataroot", str(root), "--version", version, "--split", "val",
+                           "--radii", "0:0", "1:1", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert [r["radii"] for r in rows] == ["0:0", "1:1"] and all(0 <= r["mean_ap"] <= 1 for r in rows)
+
+
+def test_false_positives_classifies_each_box_once():
+    """experiments/false_positives.py: one box of each kind, on hand-placed boxes."""
+    from false_positives import classify
+
+    from pfjax.eval.gt import Box
+
+    def box(x, name, score=-1.0):
+        return Box("s", (x, 0.0, 1.0), (1.0, 1.0, 1.0), (1.0, 0.0, 0.0, 0.0), (0.0, 0.0), 5, name, score)
+    gt = [box(0.0, "car"), box(10.0, "pedestrian")]
+    gt_all = gt + [box(30.0, "car")]                       # not scored (no points, say)
+    pred = [box(13.0, "car", 0.6), box(0.5, "car", 0.9), box(1.0, "car", 0.8), box(0.3, "pedestrian", 0.7),
+            box(30.5, "car", 0.5), box(100.0, "pedestrian", 0.4)]
+    kinds, ordered, hit = classify(pred, gt, gt_all)
+    assert [p.score for p in ordered] == [0.9, 0.8, 0.7, 0.6, 0.5, 0.4]
+    assert kinds == ["hit", "duplicate", "wrong class", "misplaced", "unscored GT", "background"]
+    assert hit.tolist() == [True, False]
