@@ -23,12 +23,9 @@ PAD = 512   # boxes per sample the jitted NMS sees (one compile); a submission h
 def apply_nms(sub: dict, radius) -> dict:
     """A detection submission -> the same with ``circle_nms`` of ``radius`` (10 radii, DETECTION_CLASSES
     order) applied per sample (boxes taken best score first)."""
-    import jax
-
     from pfjax.classes import DETECTION_CLASSES
     from pfjax.tracker.detect import circle_nms
 
-    nms = jax.jit(circle_nms, static_argnums=3)
     results = {}
     for token, boxes in sub["results"].items():
         boxes = sorted(boxes, key=lambda b: -b["detection_score"])
@@ -37,7 +34,7 @@ def apply_nms(sub: dict, radius) -> dict:
         labels = np.full(PAD, -1, np.int32)
         xy[:n] = [b["translation"][:2] for b in boxes]
         labels[:n] = [DETECTION_CLASSES.index(b["detection_name"]) for b in boxes]
-        keep = np.asarray(nms(xy, labels, np.arange(PAD) < n, tuple(radius)))
+        keep = np.asarray(circle_nms(xy, labels, np.arange(PAD) < n, tuple(radius)))
         results[token] = [b for b, k in zip(boxes, keep) if k]
     return dict(sub, results=results)
 

@@ -279,18 +279,30 @@ def test_tbd_baselines_tunes_on_one_split_and_scores_another(tiny_world, tmp_pat
     assert [r["tracker"] for r in rows] == ["greedy"] and rows[0]["threshold"] in (0.0, 0.5)
 
 
+def _val_gt(tiny_world):
+    """-> (Tables, val sample tokens, their detection GT boxes) of the tiny world."""
+    from pfjax.eval.gt import Tables
+
+    tables = Tables(*tiny_world)
+    tokens = tables.split_sample_tokens("val")
+    return tables, tokens, tables.load_gt(tokens, "detection")
+
+
+def _box_from_gt(b, translation, score: float) -> dict:
+    """A detection-submission box of GT box ``b`` (pfjax.eval.gt.Box) placed at ``translation``."""
+    return dict(sample_token=b.sample_token, translation=[float(v) for v in translation], size=list(b.size),
+                rotation=list(b.rotation), velocity=[0.0, 0.0], detection_name=b.name, detection_score=score,
+                attribute_name=b.attribute_name)
+
+
 def test_range_errors_splits_a_known_offset_into_radial_and_lateral(tiny_world):
     """Detections = the GT moved 1 m across the ego ray (sideways, so no box changes its range bin): lateral
     error 1 m, radial 0, AP 0 at 0.5 m and high at 2 m (not 1: moved boxes can take a neighbour's GT)."""
     import math
 
     import range_errors
-    from pfjax.eval.gt import Tables
 
-    root, version = tiny_world
-    tables = Tables(root, version)
-    tokens = tables.split_sample_tokens("val")
-    gt = tables.load_gt(tokens, "detection")
+    tables, tokens, gt = _val_gt(tiny_world)
     results = {}
     for tok in tokens:
         ego = np.asarray(tables.ego_translation[tok][:2])
@@ -298,10 +310,7 @@ def test_range_errors_splits_a_known_offset_into_radial_and_lateral(tiny_world):
         for b in gt[tok]:
             xy = np.asarray(b.translation[:2])
             ray = (xy - ego) / max(np.linalg.norm(xy - ego), 1e-6)
-            t = (*(xy + np.array([-ray[1], ray[0]])), b.translation[2])
-            boxes.append(dict(sample_token=tok, translation=[float(v) for v in t], size=list(b.size),
-                              rotation=list(b.rotation), velocity=[0.0, 0.0], detection_name=b.name,
-                              detection_score=1.0, attribute_name=b.attribute_name))
+            boxes.append(_box_from_gt(b, (*(xy + np.array([-ray[1], ray[0]])), b.translation[2]), 1.0))
         results[tok] = boxes
     rows = range_errors.range_report(tables, {"meta": {"use_camera": True}, "results": results}, "val")
     scored = [r for r in rows if r["gt"] > 0]
@@ -402,21 +411,14 @@ def test_nms_sweep_applies_the_trackers_circle_nms_to_a_submission(tiny_world, t
     what a plain greedy loop keeps (a copy goes at 1 m where its original stays), 0:0 keeps all, and it prints a row per candidate."""
     import nms_sweep
 
-    from pfjax.eval.export import _ATTR_STILL
-    from pfjax.eval.gt import Tables
-
+    _, tokens, gt = _val_gt(tiny_world)
     root, version = tiny_world
-    tables = Tables(root, version)
-    tokens = tables.split_sample_tokens("val")
-    gt = tables.load_gt(tokens, "detection")
     results = {}
     for tok in tokens:
         results[tok] = []
         for b in gt[tok]:
-            box = dict(sample_token=tok, translation=list(b.translation), size=list(b.size), rotation=list(b.rotation),
-                       velocity=[0.0, 0.0], detection_name=b.name, detection_score=0.9, attribute_name=_ATTR_STILL[b.name])
             x, y, z = b.translation
-            results[tok] += [box, dict(box, translation=[x + 0.5, y, z], detection_score=0.5)]
+            results[tok] += [_box_from_gt(b, b.translation, 0.9), _box_from_gt(b, (x + 0.5, y, z), 0.5)]
     sub = {"meta": {"use_camera": True, "use_lidar": False, "use_radar": False, "use_map": False,
                     "use_external": False}, "results": results}
     n = sum(len(v) for v in results.values())

@@ -149,13 +149,12 @@ def test_circle_nms_equals_greedy_loop():
     from pfjax.tracker.detect import circle_nms
     rng = np.random.default_rng(1)
     radius = (3.0,) * 5 + (2.0,) * 5
-    nms = jax.jit(circle_nms, static_argnums=3)
     for trial in range(5):
         n = 60
         xy = rng.uniform(-8, 8, (n, 2)).astype(np.float32)           # crowded: chains of suppression
         labels = rng.integers(0, 10 if trial else 2, n).astype(np.int32)
         valid = rng.random(n) > 0.1
-        got = np.asarray(nms(xy, labels, valid, radius))
+        got = np.asarray(circle_nms(xy, labels, valid, radius))
         want = _greedy_nms(xy, labels, valid, radius)
         np.testing.assert_array_equal(got, want)
         assert want.sum() < valid.sum()                                # something was suppressed

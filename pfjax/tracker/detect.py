@@ -34,10 +34,12 @@ from pfjax.tracker.state import init_state
 K_DET = 300
 
 
-def circle_nms(centres, labels, valid, radius):
+@functools.partial(jax.jit, static_argnums=3)
+def circle_nms(centres, labels, valid, radius: tuple):
     """CenterPoint's circle NMS, fixed shape. centres [K, 2] xy, labels [K], valid [K], sorted best first;
-    radius: one per class (metres) -> valid [K] where a box is dropped when a kept box before it, of its
-    class, lies closer than its class's radius."""
+    radius: a tuple, one per class (metres) -> valid [K] where a box is dropped when a kept box before it, of
+    its class, lies closer than its class's radius. Jitted (one compile per K and radii), so callers outside
+    the detector's jit do not retrace it per frame."""
     k = centres.shape[0]
     r = jnp.asarray(radius, jnp.float32)[jnp.clip(labels, 0, len(radius) - 1)]
     close = (labels[:, None] == labels[None]) & (jnp.linalg.norm(centres[:, None] - centres[None], axis=-1) < r[None])
