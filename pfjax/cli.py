@@ -97,12 +97,12 @@ def main(argv=None) -> int:
     use_compilation_cache()
     command = next((a for a in argv if not a.startswith("-")), None)
     prog = f"pfjax {command}" if command in COMMANDS else "pfjax"
-    try:   # importing the command's module (and JAX) takes seconds: an interrupt there is a clean exit too
+    try:   # importing the command's module (and JAX) takes seconds: an interrupt there, or in parsing, is a clean exit too
         parser = build_parser(command if command in COMMANDS else None)
+        args = parser.parse_args(argv)
     except KeyboardInterrupt:
         print(f"{prog}: interrupted", file=sys.stderr)
         return 130
-    args = parser.parse_args(argv)
     if getattr(args, "_run", None) is None:
         parser.print_help()
         return 2
