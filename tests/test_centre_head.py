@@ -280,3 +280,31 @@ def test_centre_skip_starts_where_the_model_without_it_was_and_learns():
     np.testing.assert_allclose(np.asarray(b), np.asarray(a), rtol=1e-5, atol=1e-5)
     g = jax.grad(lambda p: jnp.square(models.image_branch(p, skip, frame)[..., DEPTH]).sum())(params)
     assert float(jnp.abs(g["centre_head"]["fine_proj"]["kernel"]).sum()) > 0
+
+
+def test_key_stride_32_pools_the_keys_and_keeps_the_parameters():
+    """model.key_stride=32: the decoder's keys are the stride-16 map averaged over 2x2 cells, their 3-D position
+    embedding is taken at the pooled cells' pixel centres (which are the means of the four stride-16 frustum
+    points: the frustum is linear in the pixel), and the parameters are those of key_stride=16 (a checkpoint
+    carries over); other strides are refused."""
+    from pfjax.models.petr import frustum_points
+    with pytest.raises(ValueError, match="key_stride"):
+        _cfg(key_stride=24)
+    lidar2img = jnp.asarray(syn.cameras(W, H))
+    depths = jnp.array([2.0, 9.0, 30.0])
+    fine = np.asarray(frustum_points(lidar2img, H // 16, W // 16, 16, depths))            # [N, 2, 4, D, 3]
+    coarse = np.asarray(frustum_points(lidar2img, H // 32, W // 32, 32, depths))          # [N, 1, 2, D, 3]
+    n = fine.shape[0]
+    pooled = fine.reshape(n, H // 32, 2, W // 32, 2, *fine.shape[3:]).mean((2, 4))
+    np.testing.assert_allclose(coarse, pooled, rtol=1e-4, atol=1e-3)
+    base, pool = _cfg(num_proposals=5), _cfg(num_proposals=5, key_stride=32)
+    p16 = jax.jit(lambda r: models.init(r, base))(jax.random.PRNGKey(0))
+    p32 = jax.jit(lambda r: models.init(r, pool))(jax.random.PRNGKey(0))
+    assert jax.tree_util.tree_structure(p16) == jax.tree_util.tree_structure(p32)
+    frame = dict(models.dummy_frame(pool), lidar2img=lidar2img,
+                 images=jax.random.randint(jax.random.PRNGKey(1), models.dummy_frame(pool)["images"].shape, 0, 255).astype(jnp.uint8))
+    fwd = lambda cfg: jax.jit(lambda p, s, f: models.frame_forward(p, cfg, s, f, train=False))(p16, tracker.init_state(cfg), frame)[0]
+    a, b = fwd(base), fwd(pool)
+    assert np.isfinite(np.asarray(b.boxes)).all()
+    np.testing.assert_allclose(np.asarray(b.centre_out), np.asarray(a.centre_out), atol=1e-6)   # the image side is unchanged
+    assert not np.allclose(np.asarray(b.decoded_features), np.asarray(a.decoded_features))     # the decoder reads other keys

@@ -123,6 +123,10 @@ class ModelConfig(_Replace):
     # num_queries fresh queries take their reference points from the centre head's top-scoring slots of the
     # frame, lifted to 3-D by its depth and offset (needs centre_head); the rest stay learned.
     num_proposals: int = 0
+    # pfjax option (issue 31 item 5: a larger image keeping the decoder's key grid): the decoder's keys and their
+    # 3-D position embedding on the stride-16 map average-pooled to key_stride (16: the map itself; 32: 2x2 cells
+    # per key); the centre head and point sampling keep the stride-16 / stride-8 maps.
+    key_stride: int = 16
     backbone: BackboneConfig = BackboneConfig()
 
     def __post_init__(self):
@@ -144,6 +148,8 @@ class ModelConfig(_Replace):
         if self.num_proposals and not (self.centre_head and 0 < self.num_proposals <= self.num_queries):
             raise ValueError(f"config field num_proposals={self.num_proposals!r}: needs centre_head=True and at most "
                              f"num_queries={self.num_queries}")
+        if self.key_stride not in (16, 32):
+            raise ValueError(f"config field key_stride={self.key_stride!r}: use 16 or 32")
         if self.stride != 16:   # every backbone here ends at C4 / stride 16; another value would misplace the PE grid
             raise ValueError(f"config field stride={self.stride!r}: the backbones output stride-16 maps only")
 

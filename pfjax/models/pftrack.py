@@ -63,7 +63,7 @@ class PFTrack(nn.Module):
         self.backbone = make_backbone(c.backbone)
         self.input_proj = nn.Dense(C)
         self.position_embedding = PositionEmbedding3D(C, c.depth_bins, c.depth_start, c.depth_max,
-                                                      tuple(c.position_range), c.stride, c.pe_pixel_offset)
+                                                      tuple(c.position_range), c.key_stride, c.pe_pixel_offset)
         if c.multiview_pe:
             self.multiview_embedding = MultiviewEmbedding(C)
         self.query_pe = QueryPositionEmbedding(C)
@@ -121,16 +121,20 @@ class PFTrack(nn.Module):
         M, K, C = c.num_queries, track_feat.shape[0], c.embed_dim
         # Camera tokens with PETR 3-D position embedding (keys only).
         fmap, centre_out = self._image_features(images, lidar2img)    # [N, h, w, C]; [N, h', w', A * 20 + 1]
-        n, h, w, _ = fmap.shape
-        mem_pos = self.position_embedding(lidar2img.astype(jnp.float32), h, w)
-        if c.multiview_pe:
-            mem_pos = mem_pos + self.multiview_embedding(n, h, w)
         image_logits = None
         if c.aux_2d:   # [N, h, w, 10 + 1]
             image_logits = self.aux_2d_head(fmap)
         if c.centre_head:   # its read-out replaces the aux 2-D head's for point sampling
             image_logits = read_out(centre_out, c.centre_owners)
-        memory, mem_pos = fmap.reshape(n * h * w, C), mem_pos.reshape(n * h * w, C)
+        keys = fmap    # [N, h, w, C] at key_stride (model.key_stride 32: 2x2 stride-16 cells averaged)
+        if c.key_stride != c.stride:
+            r = c.key_stride // c.stride
+            keys = nn.avg_pool(fmap, (r, r), strides=(r, r))
+        n, h, w, _ = keys.shape
+        mem_pos = self.position_embedding(lidar2img.astype(jnp.float32), h, w)
+        if c.multiview_pe:
+            mem_pos = mem_pos + self.multiview_embedding(n, h, w)
+        memory, mem_pos = keys.reshape(n * h * w, C), mem_pos.reshape(n * h * w, C)
         # Queries: [M fresh ; K track slots].
         det_x = self.det_feat.astype(fmap.dtype) if c.query_feat == "learned" else jnp.zeros((M, C), fmap.dtype)
         x = jnp.concatenate([det_x, track_feat], 0)
