@@ -12,7 +12,8 @@
 3. **the image head alone as a detector**: the top-k slots decoded as boxes (centre, size, yaw,
    velocity, class, score = max class probability), same-class centres closer than the config's
    ``tracker.nms_radius`` (else ``NMS_RADIUS``) suppressed (CenterPoint's circle NMS, as the decoder's
-   output), written as a detection submission and scored by the devkit-equal evaluator (mAP, NDS) beside the full detector's numbers when ``--detector`` gives them.
+   output), written as a detection submission and scored by the devkit-equal evaluator (mAP, NDS) beside
+   the full detector's numbers when ``--detector`` gives them.
 
     python experiments/centre_head_eval.py --checkpoint runs/probe/f1 --dataroot worlds/easy_4243 \\
         --split val --out runs/probe/centre_eval
