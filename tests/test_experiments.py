@@ -461,3 +461,24 @@ def test_false_positives_classifies_each_box_once():
     assert [p.score for p in ordered] == [0.9, 0.8, 0.7, 0.6, 0.5, 0.4]
     assert kinds == ["hit", "duplicate", "wrong class", "misplaced", "unscored GT", "background"]
     assert hit.tolist() == [True, False]
+
+
+def test_legs_curve_sums_speedrun_minutes_and_names_a_bad_row(tmp_path, capsys):
+    import legs_curve
+
+    chain = tmp_path / "legs.jsonl"
+    chain.write_text("\n".join(json.dumps(dict(leg=str(i), cum_minutes=m, mAP=a, NDS=n))
+                               for i, (m, a, n) in enumerate([(25, 0.06, 0.1), (85, 0.08, 0.16)], 1)) + "\n")
+    run = tmp_path / "n0.jsonl"
+    run.write_text("\n".join(json.dumps(dict(run=r, minutes=m, mAP=a, NDS=n))
+                             for r, m, a, n in [("a", 35, 0.01, 0.02), ("b", 25, 0.1, 0.2)]) + "\n")
+    out = tmp_path / "curve.png"
+    assert legs_curve.main(["--chain", str(chain), "--speedrun", str(run), "--out", str(out)]) == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    printed = capsys.readouterr().out
+    assert "35 min mAP 0.010" in printed and "60 min mAP 0.100" in printed   # 35 + 25: the running sum
+    assert "85 min mAP 0.080" in printed
+    bad = tmp_path / "bad.jsonl"
+    bad.write_text(json.dumps(dict(run="f3", minutes=10, AMOTA=0.0)) + "\n")
+    with pytest.raises(SystemExit, match="bad.jsonl: row 'f3' is not a detection probe"):
+        legs_curve.main(["--speedrun", str(bad), "--out", str(tmp_path / "x.png")])
