@@ -35,7 +35,7 @@ def make_outputs(cfg=CFG, dets=(), tracks=(), base_p=0.05):
             motion[q] = step
     ref = normalize_centre(jnp.asarray(boxes[:, [0, 1, 4]]), cfg.model.pc_range)
     return out.replace(refined_logits=jnp.asarray(logits), refined_boxes=jnp.asarray(boxes),
-                       motion=jnp.asarray(motion), refined_ref=ref,
+                       motion=jnp.asarray(motion), refined_ref=ref, valid=out.valid.at[:cfg.model.num_queries].set(True),
                        features=jnp.asarray(np.random.default_rng(0).normal(size=out.features.shape), jnp.float32),
                        queue_mask=jnp.ones_like(out.queue_mask))
 

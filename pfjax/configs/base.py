@@ -127,6 +127,10 @@ class ModelConfig(_Replace):
     # 3-D position embedding on the stride-16 map average-pooled to key_stride (16: the map itself; 32: 2x2 cells
     # per key); the centre head and point sampling keep the stride-16 / stride-8 maps.
     key_stride: int = 16
+    # pfjax option (issue 32; pfjax.models.relocalisation): each live track's reference point moves, before the
+    # decoder, onto the best proposal within relocalise_radius metres (xy), which then leaves the fresh queries
+    # (needs num_proposals); 0 = off (PF-Track: the decoder refines around the propagated point).
+    relocalise_radius: float = 0.0
     backbone: BackboneConfig = BackboneConfig()
 
     def __post_init__(self):
@@ -148,6 +152,9 @@ class ModelConfig(_Replace):
         if self.num_proposals and not (self.centre_head and 0 < self.num_proposals <= self.num_queries):
             raise ValueError(f"config field num_proposals={self.num_proposals!r}: needs centre_head=True and at most "
                              f"num_queries={self.num_queries}")
+        if self.relocalise_radius < 0 or (self.relocalise_radius and not self.num_proposals):
+            raise ValueError(f"config field relocalise_radius={self.relocalise_radius!r}: give metres >= 0, and "
+                             "num_proposals > 0 (tracks move onto proposals)")
         if self.key_stride not in (16, 32):
             raise ValueError(f"config field key_stride={self.key_stride!r}: use 16 or 32")
         if self.stride != 16:   # every backbone here ends at C4 / stride 16; another value would misplace the PE grid

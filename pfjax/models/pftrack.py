@@ -21,6 +21,7 @@ from pfjax.models.heads import CENTRE, Aux2DHead, ClsHead, RegHead, box_ref, dec
 from pfjax.models.past_reasoning import CrossFrameAttention, CrossObjectAttention, TrackRefinement
 from pfjax.models.petr import MultiviewEmbedding, PositionEmbedding3D, QueryPositionEmbedding, TimeEmbedding
 from pfjax.models.point_sampling import PointSampling
+from pfjax.models.relocalisation import relocalise
 
 
 @struct.dataclass
@@ -138,12 +139,17 @@ class PFTrack(nn.Module):
         # Queries: [M fresh ; K track slots].
         det_x = self.det_feat.astype(fmap.dtype) if c.query_feat == "learned" else jnp.zeros((M, C), fmap.dtype)
         x = jnp.concatenate([det_x, track_feat], 0)
-        det_ref = self.det_ref
+        det_ref, det_valid = self.det_ref, jnp.ones((M,), bool)
         if c.num_proposals:   # fresh queries placed on the centre head's best slots of this frame
             props = lift_proposals(centre_out, lidar2img, k=c.num_proposals, stride=c.centre_stride, owners=c.centre_owners)
             det_ref = jnp.concatenate([det_ref, jnp.clip(normalize_centre(props["centre"], pc), 0.0, 1.0)], 0)
+            if c.relocalise_radius:   # live tracks move onto their proposal, which leaves the fresh queries
+                xyz, taken = relocalise(denormalize_centre(track_ref, pc), track_valid, props["centre"],
+                                        props["logits"].max(-1), c.relocalise_radius)
+                track_ref = jnp.clip(normalize_centre(xyz, pc), 0.0, 1.0)
+                det_valid = det_valid.at[M - c.num_proposals:].set(~taken)
         ref = jnp.concatenate([det_ref, track_ref], 0)
-        valid = jnp.concatenate([jnp.ones((M,), bool), track_valid], 0)
+        valid = jnp.concatenate([det_valid, track_valid], 0)
         self_mask = None
         if dn_ref is not None:   # [M + K matched ; D denoising] queries; the matched ones cannot see the D
             D = dn_ref.shape[0]
