@@ -1,7 +1,7 @@
 """mAP / NDS against cumulative training minutes: a chain of legs beside runs made of speedrun legs.
 
     python experiments/legs_curve.py --chain experiments/models/centre_f1/legs.jsonl \\
-        --speedrun n0.jsonl --out docs/images/depth_first_curve.png
+        --speedrun experiments/models/centre_f1/from_nothing.jsonl --out docs/images/depth_first_curve.png
 
 ``--chain``: one JSON line per leg of a model trained in legs (``leg``, ``cum_minutes``, ``mAP``, ``NDS``; the
 rows of BENCHMARKS.md's legs tables, e.g. ``experiments/models/centre_f1/legs.jsonl``). ``--speedrun``: tables
