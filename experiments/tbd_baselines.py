@@ -93,8 +93,13 @@ def parse_args(argv=None):
 
 
 def resolve_checkpoint(path: Path, config: str | None):
-    """-> (step dir, step, config name): the latest step of a workdir, or the step dir given."""
+    """-> (step dir, step, config name): the latest step of a workdir, the step dir given, or a shipped-model
+    folder (config.json + params.msgpack, e.g. experiments/models/centre_f1; step None, its recorded config)."""
+    from pfjax.models.export import is_model_dir
+
     path = path.resolve()
+    if is_model_dir(path):
+        return path, None, config or json.loads((path / "config.json").read_text())["config"]
     root = path / "checkpoints" if (path / "checkpoints").is_dir() else path
     if (root / "params").is_dir():
         step_dir = root

@@ -482,3 +482,13 @@ def test_legs_curve_sums_speedrun_minutes_and_names_a_bad_row(tmp_path, capsys):
     bad.write_text(json.dumps(dict(run="f3", minutes=10, AMOTA=0.0)) + "\n")
     with pytest.raises(SystemExit, match="bad.jsonl: row 'f3' is not a detection probe"):
         legs_curve.main(["--speedrun", str(bad), "--out", str(tmp_path / "x.png")])
+
+
+def test_tbd_baselines_reads_a_shipped_model_folder(tmp_path):
+    """A shipped-model folder (config.json + params.msgpack) resolves to itself and its recorded config string."""
+    import tbd_baselines
+
+    (tmp_path / "config.json").write_text(json.dumps(dict(config="tiny:num_queries=8")))
+    (tmp_path / "params.msgpack").write_bytes(b"")
+    assert tbd_baselines.resolve_checkpoint(tmp_path, None) == (tmp_path.resolve(), None, "tiny:num_queries=8")
+    assert tbd_baselines.resolve_checkpoint(tmp_path, "f1")[2] == "f1"
