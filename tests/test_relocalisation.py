@@ -12,6 +12,7 @@ from pfjax.configs import get_config, override
 from pfjax.models.centre_head import lift_proposals
 from pfjax.models.heads import normalize_centre
 from pfjax.models.relocalisation import relocalise
+from pftrack_helpers import jitted_forward
 
 
 def reference(track, valid, prop, score, radius):
@@ -66,7 +67,7 @@ def _forward(cfg, state):
     frame = models.dummy_frame(cfg)
     frame = dict(frame, lidar2img=jnp.asarray(syn.cameras(64, 32)),
                  images=jax.random.randint(jax.random.PRNGKey(1), frame["images"].shape, 0, 255).astype(jnp.uint8))
-    out, _ = jax.jit(lambda p, s, f: models.frame_forward(p, cfg, s, f, train=False))(params, state, frame)
+    out, _ = jitted_forward(cfg)(params, state, frame)
     return out, frame
 
 
