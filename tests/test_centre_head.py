@@ -228,12 +228,26 @@ def test_a_training_step_with_the_centre_head_and_lidar_depth():
     assert terms[-1][1] < terms[0][1]
 
 
+def moved_after_two_steps(cfg, params, batch) -> dict:
+    """Two training steps of ``cfg`` from ``params`` on ``batch`` -> {top-level name: whether any leaf changed}."""
+    from pfjax.train import step as S
+    from pfjax.train.optim import make_optimizer
+
+    tx = make_optimizer(cfg.train, cfg.train.total_steps)
+    state = S.init_train_state(cfg, jax.random.PRNGKey(2), tx, params=params)
+    step = S.make_train_step(cfg, tx, donate=False)
+    for _ in range(2):
+        state, _ = step(state, batch)
+    return {name: any(bool(np.any(np.asarray(a) != np.asarray(b)))
+                      for a, b in zip(jax.tree.leaves(params[name]), jax.tree.leaves(state.params[name])))
+            for name in params}
+
 def test_image_only_trains_the_image_branch_alone():
     """train.image_only: its loss is the full step's centre-head terms on the same parameters and batch, only the
     image branch (optim.IMAGE_BRANCH) moves, every other parameter (decoder, heads, queries) stays bit-equal."""
     from pfjax.train import step as S
     from pfjax.train.loop import make_sampler
-    from pfjax.train.optim import IMAGE_BRANCH, make_optimizer
+    from pfjax.train.optim import IMAGE_BRANCH
 
     full = get_config("tiny_f1:centre_head=True,num_proposals=8,point_sampling=True")
     cfg = override(full, image_only=True)
@@ -252,16 +266,35 @@ def test_image_only_trains_the_image_branch_alone():
         assert float(terms[k]) == pytest.approx(float(want[k]), rel=1e-5) and float(terms[k]) > 0
     assert float(loss) == pytest.approx(float(terms["centre_head"] + terms["lidar_depth"]), rel=1e-6)
     assert float(terms["layers_cls"]) == 0.0 and float(want["layers_cls"]) > 0
-    tx = make_optimizer(cfg.train, cfg.train.total_steps)
-    state = S.init_train_state(cfg, jax.random.PRNGKey(2), tx, params=params)
-    step = S.make_train_step(cfg, tx, donate=False)
-    for _ in range(2):
-        state, _ = step(state, batch)
-    for name in params:
-        moved = [bool(np.any(np.asarray(a) != np.asarray(b)))
-                 for a, b in zip(jax.tree.leaves(params[name]), jax.tree.leaves(state.params[name]))]
-        assert any(moved) if name in IMAGE_BRANCH else not any(moved), name
+    for name, moved in moved_after_two_steps(cfg, params, batch).items():
+        assert moved if name in IMAGE_BRANCH else not moved, name
 
+
+
+def test_freeze_image_trains_everything_but_the_image_branch():
+    """train.freeze_image (f3): the same loss as without it, the image branch (optim.IMAGE_BRANCH) bit-equal after
+    steps, every other parameter moves; its gradient is exactly zero (stop_gradient, no backward)."""
+    from pfjax.train import step as S
+    from pfjax.train.loop import make_sampler
+    from pfjax.train.optim import IMAGE_BRANCH
+
+    full = get_config("tiny_f3:centre_head=True,num_proposals=8,point_sampling=True,relocalise_radius=2")
+    cfg = override(full, freeze_image=True)
+    with pytest.raises(ValueError, match="freeze_image"):
+        override(full, freeze_image=True, image_only=True)
+    batch = make_sampler(cfg, [syn.scene(0)]).batch(0, batch_size=1, seed=0)
+    params = jax.jit(lambda r: models.init(r, cfg))(jax.random.PRNGKey(0))
+    key = jax.random.PRNGKey(1)
+    loss, _ = jax.jit(lambda p, b: S.batch_loss(p, cfg, b, key))(params, batch)
+    want, _ = jax.jit(lambda p, b: S.batch_loss(p, full, b, key))(params, batch)
+    assert float(loss) == pytest.approx(float(want), rel=1e-5)
+    grads = jax.jit(jax.grad(lambda p, b: S.batch_loss(p, cfg, b, key)[0]))(params, batch)
+    for name in params:
+        norm = sum(float(jnp.abs(g).sum()) for g in jax.tree.leaves(grads[name]))
+        assert (norm == 0.0) if name in IMAGE_BRANCH else True, name
+    assert sum(float(jnp.abs(g).sum()) for g in jax.tree.leaves(grads["cls_head"])) > 0
+    moved = moved_after_two_steps(cfg, params, batch)
+    assert not any(moved[name] for name in IMAGE_BRANCH) and moved["cls_head"]
 
 def test_centre_skip_starts_where_the_model_without_it_was_and_learns():
     """model.centre_skip: the stride-8 lateral is zero-initialised, so parameters of a model without it (its

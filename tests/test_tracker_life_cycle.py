@@ -258,3 +258,48 @@ def test_no_extension_low_score_non_tracking_class_is_removed():
     # low score, argmax barrier (class 5): removed
     state, _, aux = run_frame(cfg, state, make_outputs(cfg, tracks=[(slot, 0.3, (6.0, 5.0, 0.0), (0.0, 0.0), 5)]))
     assert not bool(np.asarray(state.live).any()) and int(aux["deaths"]) == 1
+
+def test_birth_nms_drops_births_on_a_live_track_and_worse_duplicates():
+    """tracker.birth_nms: a fresh query within its class's radius of a live track, or of a better birth of its
+    class, is not born; another class at the same place is; without the option every confident one is."""
+    plain = tiny_cfg(nms_radius=(2.0,) * 10)
+    nms = tiny_cfg(nms_radius=(2.0,) * 10, birth_nms=True)
+    with pytest.raises(ValueError, match="birth_nms"):
+        tiny_cfg(birth_nms=True)
+    births = {}
+    for name, cfg in (("plain", plain), ("nms", nms)):
+        state, _, _ = run_frame(cfg, tracker.init_state(cfg), make_outputs(cfg, dets=[(3, 0.9, (10.0, 0.0, 0.0), (0.0, 0.0))]))
+        slot = int(np.flatnonzero(np.asarray(state.live))[0])
+        dets = [(5, 0.8, (10.5, 0.0, 0.0), (0.0, 0.0)),        # on the live track
+                (6, 0.7, (20.0, 0.0, 0.0), (0.0, 0.0)),        # kept
+                (7, 0.6, (21.0, 0.0, 0.0), (0.0, 0.0)),        # duplicate of 6
+                (8, 0.6, (21.0, 0.0, 0.0), (0.0, 0.0), 1),     # another class
+                (9, 0.6, (23.0, 0.0, 0.0), (0.0, 0.0))]        # 3 m from 6: kept
+        out = make_outputs(cfg, dets=dets, tracks=[(slot, 0.9, (10.0, 0.0, 0.0), (0.0, 0.0))])
+        state, _, aux = run_frame(cfg, state, out)
+        births[name] = int(aux["births"])
+        assert bool(state.live[slot]) and int(state.ids[slot]) == 0
+    assert births == {"plain": 5, "nms": 3}
+
+
+def test_unduplicated_births_equals_a_float64_loop():
+    from pfjax.tracker.life_cycle import unduplicated_births
+
+    rng = np.random.default_rng(0)
+    m, k, radius = 40, 12, tuple(float(r) for r in rng.uniform(0.5, 3.0, 10))
+    for trial in range(5):
+        cand, score = rng.random(m) < 0.7, rng.random(m)
+        centre, label = rng.uniform(-8, 8, (m, 2)), rng.integers(0, 3, m)
+        live, tc, tl = rng.random(k) < 0.6, rng.uniform(-8, 8, (k, 2)), rng.integers(0, 3, k)
+        got = np.asarray(unduplicated_births(jnp.asarray(cand), jnp.asarray(score, jnp.float32),
+                                             jnp.asarray(centre, jnp.float32), jnp.asarray(label), jnp.asarray(live),
+                                             jnp.asarray(tc, jnp.float32), jnp.asarray(tl), radius))
+        want, kept = np.zeros(m, bool), []
+        for i in sorted(np.flatnonzero(cand), key=lambda i: -score[i]):
+            r = radius[label[i]]
+            on_track = any(live[j] and tl[j] == label[i] and np.hypot(*(centre[i] - tc[j])) < r for j in range(k))
+            dup = any(label[j] == label[i] and np.hypot(*(centre[i] - centre[j])) < r for j in kept)
+            if not (on_track or dup):
+                want[i] = True
+                kept.append(i)
+        np.testing.assert_array_equal(got, want, err_msg=f"trial {trial}")

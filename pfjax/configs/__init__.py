@@ -246,9 +246,10 @@ def centre_f0() -> Config:
 
 
 def centre_f3() -> Config:
-    """speedrun_f3 + CENTRE_MODEL, --init a centre_f1 run."""
+    """speedrun_f3 + CENTRE_MODEL (and centre_f1's NMS radii), --init a centre_f1 run."""
     cfg = speedrun_f3()
-    return cfg.replace(name="centre_f3", model=cfg.model.replace(**CENTRE_MODEL))
+    return cfg.replace(name="centre_f3", model=cfg.model.replace(**CENTRE_MODEL),
+                       tracker=cfg.tracker.replace(nms_radius=CENTRE_NMS_RADIUS))
 
 
 def _gpu_stage(stage_fn, name: str, **train) -> Config:

@@ -180,11 +180,16 @@ class TrackerConfig(_Replace):
     # f1 detector's output (``pfjax track --task detection``): greedy by score, a box is dropped when a kept box of
     # its class lies within nms_radius[label] metres (xy). One radius per detection class; () = off.
     nms_radius: tuple = ()
+    # pfjax option, not in PF-Track: a fresh query is not born within nms_radius[label] metres (xy) of a track
+    # that lives on this frame or of a better-scoring birth of its class (docs/METHOD.md §9.6; needs nms_radius).
+    birth_nms: bool = False
 
     def __post_init__(self):
         if self.nms_radius and (len(self.nms_radius) != 10 or not all(r >= 0 for r in self.nms_radius)):
             raise ValueError(f"config field nms_radius={self.nms_radius!r}: give 10 radii >= 0 (metres, one per "
                              "detection class) or () for no NMS")
+        if self.birth_nms and not self.nms_radius:
+            raise ValueError("config field birth_nms=True needs nms_radius (10 radii, metres): give both")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -196,6 +201,10 @@ class TrainConfig(_Replace):
     # the image branch alone (backbone + centre head on their centre and LiDAR depth terms; needs
     # model.centre_head); every other parameter stays as it is, no decoder runs (an image-only step is ~10x cheaper).
     image_only: bool = False
+    # pfjax option, the mirror of image_only (PF-Track-F fixes its backbone in f3; this fixes the whole image branch:
+    # backbone, input_proj, centre head): those parameters enter the loss under stop_gradient (their backward is
+    # never computed) and are not updated, so the tracker stage keeps the detector's image features and proposals.
+    freeze_image: bool = False
     batch_size: int = 2                # B clips per step (global, over all devices)
     total_steps: int = 2000            # schedule length; `pfjax train --steps` overrides
     split: str = "train"
@@ -249,6 +258,9 @@ class Config(_Replace):
     seed: int = 0
 
     def __post_init__(self):
+        if self.train.image_only and self.train.freeze_image:
+            raise ValueError("config fields image_only=True and freeze_image=True: the first trains only the image "
+                             "branch, the second freezes it; give one")
         if self.train.image_only and not self.model.centre_head:
             raise ValueError("config field image_only=True: trains the image branch on the centre head's terms, "
                              "needs centre_head=True")

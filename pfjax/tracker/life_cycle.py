@@ -14,6 +14,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from pfjax.tracker.nms import circle_nms
 from pfjax.tracker.state import TrackerState
 
 
@@ -89,6 +90,19 @@ def allocate_births(candidate, score, free):
     return source, n_cand > n_free
 
 
+def unduplicated_births(candidate, score, centre, label, track_live, track_centre, track_label, radius: tuple):
+    """``tracker.birth_nms``: candidate [M] bool, score [M], centre [M, 2] xy m, label [M]; the tracks that live on
+    this frame: track_live [K], track_centre [K, 2], track_label [K]; radius: one per class (m) -> candidate [M]
+    without the births that lie closer than their class's radius to a live track of their class or to a
+    better-scoring birth of their class (circle NMS, pfjax.tracker.nms)."""
+    r = jnp.asarray(radius, jnp.float32)[jnp.clip(label, 0, len(radius) - 1)]                     # [M]
+    d = jnp.linalg.norm(centre[:, None] - track_centre[None], axis=-1)                             # [M, K]
+    on_track = jnp.any(track_live[None] & (track_label[None] == label[:, None]) & (d < r[:, None]), axis=1)
+    order = jnp.argsort(-jnp.where(candidate, score, -jnp.inf))                                    # best first
+    keep = circle_nms(centre[order], label[order], (candidate & ~on_track)[order], tuple(radius))
+    return jnp.zeros_like(candidate).at[order].set(keep)
+
+
 def life_cycle(cfg, state: TrackerState, outputs):
     """Inference life cycle of one frame -> (state, aux). ``state`` is the propagated state the
     outputs were computed from."""
@@ -116,6 +130,12 @@ def life_cycle(cfg, state: TrackerState, outputs):
     committed = (confident & tracking_trk) | commit_low
     source = jnp.where(committed, M + jnp.arange(K), -1)
     candidate = (scores[:M] > t.record_threshold) & tracking[:M] & outputs.valid[:M]   # birth: score > 0.4 (§5.1)
+    if t.birth_nms:
+        kept = committed | extend
+        box = jnp.where(committed[:, None], outputs.refined_boxes[M:], state.box)
+        label = jnp.where(committed, labels[M:], state.label)
+        candidate = unduplicated_births(candidate, scores[:M], outputs.refined_boxes[:M, :2], labels[:M],
+                                        kept, box[:, :2], label, t.nms_radius)
     # Births into slots that are free after this frame's commits/extensions.
     free = ~(committed | extend)
     birth_src, overflow = allocate_births(candidate, scores[:M], free)

@@ -23,6 +23,7 @@ from flax import struct
 
 from pfjax import models
 from pfjax.train import assignment, losses
+from pfjax.train.optim import IMAGE_BRANCH
 
 LOSS_TERMS = ("layers_cls", "layers_l1", "refined_cls", "refined_l1", "motion", "aux_2d", "centre_head", "lidar_depth", "dn")
 
@@ -124,6 +125,8 @@ def clip_loss(params, cfg, clip, rng):
 
     if cfg.train.image_only:
         return image_clip_loss(params, cfg, clip)
+    if cfg.train.freeze_image:   # constants to autodiff: the image branch's backward is pruned
+        params = {k: jax.lax.stop_gradient(v) if k in IMAGE_BRANCH else v for k, v in params.items()}
     num_frames = clip["frames"]["images"].shape[0]
 
     def body(carry, xs):
