@@ -89,7 +89,7 @@ def main(argv=None):
     from pfjax.models.centre_head import DEPTH, lift_proposals, split_outputs
     from pfjax.models.load import load_model
     from pfjax.models.pftrack import frame_forward
-    from pfjax.tracker.detect import circle_nms
+    from pfjax.tracker.nms import circle_nms
     from pfjax.tracker.state import init_state
 
     model = load_model(args.checkpoint, args.config)

@@ -1,6 +1,6 @@
 """Circle-NMS radii of the detector's output (``tracker.nms_radius``), swept offline on one detection
 submission made without NMS: each candidate (one radius for the five vehicle classes, one for the other
-five) is applied to every sample's boxes exactly as ``pfjax.tracker.detect.circle_nms`` does inside
+five) is applied to every sample's boxes exactly as ``pfjax.tracker.nms.circle_nms`` does inside
 ``pfjax track --task detection`` (xy distances do not change from the LiDAR frame to the global one), and
 the result is scored by the devkit-equal evaluator. Tune on a world that is not the one you report on.
 
@@ -24,7 +24,7 @@ def apply_nms(sub: dict, radius) -> dict:
     """A detection submission -> the same with ``circle_nms`` of ``radius`` (10 radii, DETECTION_CLASSES
     order) applied per sample (boxes taken best score first)."""
     from pfjax.classes import DETECTION_CLASSES
-    from pfjax.tracker.detect import circle_nms
+    from pfjax.tracker.nms import circle_nms
 
     results = {}
     for token, boxes in sub["results"].items():

@@ -146,7 +146,7 @@ def _greedy_nms(xy, labels, valid, radius):
 
 
 def test_circle_nms_equals_greedy_loop():
-    from pfjax.tracker.detect import circle_nms
+    from pfjax.tracker.nms import circle_nms
     rng = np.random.default_rng(1)
     radius = (3.0,) * 5 + (2.0,) * 5
     for trial in range(5):

@@ -259,6 +259,7 @@ def test_no_extension_low_score_non_tracking_class_is_removed():
     state, _, aux = run_frame(cfg, state, make_outputs(cfg, tracks=[(slot, 0.3, (6.0, 5.0, 0.0), (0.0, 0.0), 5)]))
     assert not bool(np.asarray(state.live).any()) and int(aux["deaths"]) == 1
 
+
 def test_birth_nms_drops_births_on_a_live_track_and_worse_duplicates():
     """tracker.birth_nms: a fresh query within its class's radius of a live track, or of a better birth of its
     class, is not born; another class at the same place is; without the option every confident one is."""

@@ -29,7 +29,7 @@ import jax.numpy as jnp
 
 from pfjax.models.pftrack import frame_forward
 from pfjax.tracker.life_cycle import _fill
-from pfjax.tracker.nms import circle_nms  # noqa: F401  (re-exported: pfjax.tracker.detect.circle_nms)
+from pfjax.tracker.nms import circle_nms
 from pfjax.tracker.state import init_state
 
 K_DET = 300

@@ -130,14 +130,13 @@ def life_cycle(cfg, state: TrackerState, outputs):
     committed = (confident & tracking_trk) | commit_low
     source = jnp.where(committed, M + jnp.arange(K), -1)
     candidate = (scores[:M] > t.record_threshold) & tracking[:M] & outputs.valid[:M]   # birth: score > 0.4 (§5.1)
+    # Births into slots that are free after this frame's commits/extensions.
+    free = ~(committed | extend)
     if t.birth_nms:
-        kept = committed | extend
         box = jnp.where(committed[:, None], outputs.refined_boxes[M:], state.box)
         label = jnp.where(committed, labels[M:], state.label)
         candidate = unduplicated_births(candidate, scores[:M], outputs.refined_boxes[:M, :2], labels[:M],
-                                        kept, box[:, :2], label, t.nms_radius)
-    # Births into slots that are free after this frame's commits/extensions.
-    free = ~(committed | extend)
+                                        ~free, box[:, :2], label, t.nms_radius)
     birth_src, overflow = allocate_births(candidate, scores[:M], free)
     source = jnp.where(birth_src >= 0, birth_src, source)
     new_state = write_tracks(state, outputs, source, new_track=birth_src >= 0, extend=extend)
