@@ -7,7 +7,8 @@ Reads the params of the newest step under WORKDIR/checkpoints (or of the step di
 with ``pfjax.models.load.load_params`` (shapes checked against --config's model), and
 writes ``OUT/params.msgpack`` (flax msgpack, float32) and ``OUT/config.json`` (the config name
 plus provenance: the training command of this run and of its --init run, steps, world, final
-training metrics, param count, file size, date, note). Prints the size in MB. Afterwards
+training metrics, param count, file size, date, note; with ``--legs``, the rows of each legs table, e.g.
+every leg and its minutes of a chain of runs). Prints the size in MB. Afterwards
 ``pfjax track`` / ``pfjax demo`` use OUT (the package's assets/model, or $PFJAX_MODEL_DIR=OUT).
 """
 from __future__ import annotations
@@ -93,6 +94,20 @@ def provenance(path: Path, depth: int = 0) -> dict:
     return out
 
 
+def read_legs(paths) -> list:
+    """``--legs`` JSON-lines tables -> [{"file": path, "legs": [row, ...]}] (a bad file: DatasetError naming it)."""
+    from pfjax.errors import DatasetError
+
+    out = []
+    for path in paths:
+        try:
+            rows = [json.loads(ln) for ln in Path(path).read_text().splitlines() if ln.strip()]
+        except (OSError, json.JSONDecodeError) as e:
+            raise DatasetError(f"cannot read the legs table ({e})", file=str(path)) from None
+        out.append(dict(file=_shown(path), legs=rows))
+    return out
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter,
                                 epilog=__doc__)
@@ -100,6 +115,8 @@ def main(argv=None) -> int:
     p.add_argument("--config", required=True, help="config name the params belong to (e.g. f3); recorded in config.json")
     p.add_argument("--out", required=True, type=Path, help="output folder (e.g. pfjax/assets/model)")
     p.add_argument("--note", default="", help="free text recorded in config.json")
+    p.add_argument("--legs", nargs="*", type=Path, default=[], metavar="LEGS.jsonl",
+                   help="JSON-lines tables of the training legs (one object per leg, e.g. its minutes) recorded in config.json")
     args = p.parse_args(argv)
 
     import jax
@@ -114,8 +131,9 @@ def main(argv=None) -> int:
         cfg = get_config(args.config)
         abstract = jax.eval_shape(lambda r: models.init(r, cfg), jax.random.PRNGKey(0))
         params = load_params(args.checkpoint, abstract)
+        legs = dict(legs=read_legs(args.legs)) if args.legs else {}
         info = dict(source_checkpoint=_shown(args.checkpoint), training=provenance(args.checkpoint),
-                    note=args.note, shipped_with=shlex.join(["python", "experiments/ship_model.py"] + list(
+                    note=args.note, **legs, shipped_with=shlex.join(["python", "experiments/ship_model.py"] + list(
                         sys.argv[1:] if argv is None else argv)))
         meta = save_model(params, args.config, args.out, info)
         back = load_model_dir(args.out, abstract)  # read it back: the shipped file must load

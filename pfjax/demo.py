@@ -5,7 +5,7 @@
 
 Stages, each timed:
   world  write val scene(s) of the synthetic nuScenes-format world from seed 9001 (training
-         worlds use seeds 1-3) to OUT/world;
+         worlds use seeds 1-3), at the easy tier the shipped model was trained on, to OUT/world;
   load   the shipped model ($PFJAX_MODEL_DIR when set, else pfjax/assets/model; --checkpoint
          names another) and the scenes at the model's cameras and image size;
   track  every scene from an empty tracker state, one jitted lax.scan (compile included);
@@ -53,6 +53,8 @@ def add_arguments(p):
     p.add_argument("--seed", type=int, default=DEMO_SEED, help=f"world seed (default {DEMO_SEED}, unseen in training)")
     p.add_argument("--resolution", type=_resolution, default=(640, 360),
                    help="camera image size WxH of the world (default 640x360, as in training)")
+    p.add_argument("--difficulty", choices=("easy", "default", "hard"), default="easy",
+                   help="world tier (default easy: the tier the shipped model was trained on)")
     p.add_argument("--tile-width", type=int, default=480, help="width of each camera tile in the video (default 480)")
     p.add_argument("--checkpoint", default=None, help="another model: shipped-format folder or training workdir")
     p.add_argument("--config", default=None, help="config override (default: the model's; ':field=value' edits it)")
@@ -163,7 +165,7 @@ def _run(args, out: Path, times: dict, t_all: float, progress: bool) -> int:
     t0 = time.perf_counter()
     from pfjax.world import generate
     info = generate(world, scenes=0, val_scenes=args.scenes, samples=args.samples, seed=args.seed,
-                    resolution=args.resolution, progress=progress)
+                    resolution=args.resolution, difficulty=args.difficulty, progress=progress)
     times["world"] = time.perf_counter() - t0
 
     # ---------------------------------------------------------------- load
@@ -247,7 +249,8 @@ def _run(args, out: Path, times: dict, t_all: float, progress: bool) -> int:
         print("forecast: no true-positive track with a full future to score")
     print()
     print("wrote")
-    rows = [("world", f"{world} ({info['scenes']} val scene(s) x {args.samples} keyframes, seed {args.seed})"),
+    rows = [("world", f"{world} ({info['scenes']} {args.difficulty} val scene(s) x {args.samples} keyframes, "
+                      f"seed {args.seed})"),
             ("results", str(results_path)), ("metrics", str(out / "metrics_summary.json"))]
     for mp4, png in drawn:
         rows += [("video", str(mp4)), ("summary", str(png))]

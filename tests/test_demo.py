@@ -1,5 +1,6 @@
 """The shipped model format (pfjax.models.export, experiments/ship_model.py), model resolution
 (pfjax.models.load.load_model) and `pfjax demo` end to end with a tiny random shipped model."""
+import argparse
 import importlib.util
 import json
 import re
@@ -9,7 +10,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from pfjax import cli
+from pfjax import cli, demo
 
 ROOT = Path(__file__).resolve().parent.parent
 # Thresholds 0: the random tiny model then emits boxes, so tracking, export, eval and drawing all see some.
@@ -153,6 +154,15 @@ def test_load_model_resolution(tmp_path, shipped, monkeypatch):
                                                      params_sha256=m2.info["params_sha256"])
     assert ship.main(["--checkpoint", str(tmp_path / "run"), "--config", "cpu_default", "--out",
                       str(tmp_path / "ship2")]) == 2
+    # --legs: each table's rows go into config.json; an unreadable table stops it, naming the file
+    (tmp_path / "legs.jsonl").write_text('{"leg": "a", "minutes": 25}\n{"leg": "b", "minutes": 30}\n')
+    assert ship.main(["--checkpoint", str(tmp_path / "run"), "--config", "tiny", "--out", str(tmp_path / "ship3"),
+                      "--legs", str(tmp_path / "legs.jsonl")]) == 0
+    (legs,) = load_model(tmp_path / "ship3").info["legs"]
+    assert [r["minutes"] for r in legs["legs"]] == [25, 30] and legs["file"].endswith("legs.jsonl")
+    (tmp_path / "bad.jsonl").write_text("{not json\n")
+    assert ship.main(["--checkpoint", str(tmp_path / "run"), "--config", "tiny", "--out", str(tmp_path / "ship4"),
+                      "--legs", str(tmp_path / "bad.jsonl")]) == 2 and not (tmp_path / "ship4").exists()
 
 
 def test_demo_without_model_exits_2(tmp_path, monkeypatch, capsys):
@@ -220,13 +230,19 @@ def test_demo_end_to_end(tmp_path, shipped, monkeypatch, capsys):
 
     monkeypatch.setenv("PFJAX_MODEL_DIR", str(shipped))
     out = tmp_path / "demo"
+    # The demo's world is the easy tier unless told (the tier the shipped model trained on); this random tiny model
+    # calls every easy-tier object a barrier, which never tracks, so it runs on the default tier.
+    parser = argparse.ArgumentParser()
+    demo.add_arguments(parser)
+    assert parser.parse_args([]).difficulty == "easy"
     rc = cli.main(["demo", "--out", str(out), "--samples", "6", "--resolution", "160x90", "--tile-width", "160",
-                   "--no-progress"])
+                   "--difficulty", "default", "--no-progress"])
     text = capsys.readouterr().out
     assert rc == 0, text
     world = out / "world"
     assert json.loads((world / "splits.json").read_text())["train"] == []
-    assert json.loads((world / "pfjax_world.json").read_text())["seed"] == 9001
+    record = json.loads((world / "pfjax_world.json").read_text())
+    assert record["seed"] == 9001 and record["difficulty"] == "default" and "1 default val scene(s)" in text
 
     data = read_results(out / "results.json")
     tables = Tables(world, "v1.0-trainval")
@@ -290,6 +306,6 @@ def test_the_shipped_config_is_the_recipe_the_shipped_model_records():
     trained, shipped = get_config(info["training"]["config_name"]), get_config("shipped")
     assert shipped.model == trained.model and shipped.tracker == trained.tracker.replace(record_threshold=0.3)
     differ = {k for k in trained.train.__dataclass_fields__ if getattr(trained.train, k) != getattr(shipped.train, k)}
-    assert differ == {"keep_checkpoints"}, differ
+    assert not differ - {"keep_checkpoints"}, differ
     f1 = get_config(info["training"]["init_run"]["config_name"])
     assert get_config("shipped_f1").model == f1.model and get_config("shipped_f1").train.stage == "f1"

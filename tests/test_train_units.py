@@ -206,6 +206,33 @@ def test_motr_assignment_keeps_drops_and_births():
     assert bool(ov) and (np.asarray(src) >= 0).sum() == 3
 
 
+def test_fresh_on_tracked_matches_held_gt_as_positives_that_are_not_born():
+    """train.fresh_on_tracked: the fresh queries take every GT column (also the one slot 0 holds) as
+    positives; the one on the held GT is neither born nor a false-positive track."""
+    m, k = 5, 5
+    live = jnp.array([True, False, False, False, False])
+    slot_gt = jnp.array([7, -1, -1, -1, -1], jnp.int32)
+    out = _Out(m, k)
+    out.valid = jnp.concatenate([jnp.ones(m, bool), live])
+    targets = dict(gt_boxes=jnp.asarray(np.random.default_rng(1).normal(size=(3, 10)), jnp.float32),
+                   gt_labels=jnp.array([0, 1, 2]), gt_ids=jnp.array([3, 7, 5]), gt_mask=jnp.ones(3, bool))
+    layer_index, refined_index = assignment.assign(out, live, slot_gt, targets, num_queries=m, fresh_on_tracked=True)
+    for row in np.asarray(layer_index[:, :m]):
+        assert sorted(row[row >= 0].tolist()) == [0, 1, 2]          # the held column 1 too
+    assert int(refined_index[m]) == 1                                # the track keeps its GT
+    born = assignment.untracked(refined_index, live, slot_gt, targets, num_queries=m)
+    on_held = int(np.flatnonzero(np.asarray(refined_index[:m]) == 1)[0])
+    assert int(born[on_held]) == assignment.ON_HELD and int(born[m]) == 1
+    scores = jnp.full((m + k,), 0.5).at[on_held].set(0.99)          # the best-scoring fresh query
+    source, _, _ = assignment.track_sources(born, scores, num_queries=m, fp_tracks=2)
+    assert on_held not in np.asarray(source).tolist()               # not born, not a false-positive track
+    slot_gt2 = assignment.slot_instances(source, born, targets["gt_ids"])
+    assert sorted(np.asarray(slot_gt2).tolist()) == [-1, -1, 3, 5, 7]   # one slot per instance + 2 false-positive
+    # off (the released assignment): the fresh queries never take the held column
+    layer_index, _ = assignment.assign(out, live, slot_gt, targets, num_queries=m)
+    assert all(1 not in row.tolist() for row in np.asarray(layer_index[:, :m]))
+
+
 def test_false_positive_tracks_are_born_holding_no_instance_then_background_and_dropped():
     """train.fp_tracks (MOTR's false-positive track insertion): the best unmatched fresh queries
     take the slots the matched ones leave, hold NO_GT, and are background (then dropped) next frame."""
@@ -353,3 +380,26 @@ def test_f5_stage_is_f3_with_five_frame_clips_and_queue_and_inits_from_f3():
     params = jax.eval_shape(lambda r: models.init(r, tiny), jax.random.key(0))
     loss, _ = jax.eval_shape(lambda p, c: S.clip_loss(p, tiny, c, jax.random.key(0)), params, clip)
     assert loss.shape == ()
+
+
+def test_fresh_on_tracked_clip_adds_positives_but_no_tracks():
+    """train.fresh_on_tracked in a whole f3 clip: the same births (tracks per frame) as the released assignment,
+    more positives (the fresh queries on the held GT); refused without tracker.birth_nms."""
+    import train_synthetic as syn
+    from pfjax import models
+    from pfjax.configs import get_config, override
+    from pfjax.train import step as S
+    from pfjax.train.loop import make_sampler
+
+    off = get_config("tiny_f3:birth_nms=True,nms_radius=(2.0, 2.0, 2.0, 2.0, 2.0, 2.0, 2.0, 2.0, 2.0, 2.0)")
+    on = override(off, fresh_on_tracked=True)
+    with pytest.raises(ValueError, match="fresh_on_tracked"):
+        get_config("tiny_f3:fresh_on_tracked=True")
+    batch = make_sampler(on, [syn.scene(0)]).batch(0, batch_size=1, seed=0)
+    params = jax.jit(lambda r: models.init(r, on))(jax.random.PRNGKey(0))
+    key = jax.random.PRNGKey(1)
+    _, a = jax.jit(lambda p, b: S.batch_loss(p, off, b, key))(params, batch)
+    _, b = jax.jit(lambda p, b: S.batch_loss(p, on, b, key))(params, batch)
+    assert int(a["num_tracks"]) > 0 and int(b["num_tracks"]) == int(a["num_tracks"])
+    # every track's object stays in view in this clip: one more positive per track and frame
+    assert int(b["num_pos"]) == int(a["num_pos"]) + int(a["num_tracks"])

@@ -8,11 +8,12 @@ tiny_released  tests of pfjax convert: tiny in the released architecture, scaled
 cpu_default    the model trainable on this 2-core CPU in a few hours (see its docstring)
 paper_s        PF-Track-S: 800x320, VoVNetV2-99, 500 queries, 256-d, 6 decoder layers
 paper_f        PF-Track-F: 1600x640, otherwise paper_s (max_age 6, docs/METHOD.md §4.3)
-shipped        the model in pfjax/assets/model: cpu_default + SHIPPED_OPTIONS, tracked at record 0.3
+shipped        the model in pfjax/assets/model: centre_f3 + SHIPPED_MODEL + SHIPPED_TRACKER (704x256)
 =============  ===========================================================================
 
 Training stages: ``f1`` / ``f3`` / ``f5`` (cpu_default), ``shipped_f1`` / ``shipped_f3`` (the shipped
-model's recipe), ``gpu_f1`` / ``gpu_f3`` (it on one GPU), ``paper_s_f1`` / ``paper_s_f3``,
+model's recipe), ``point_f1`` / ``point_f3`` (cpu_default with point sampling, the stages the others build on),
+``gpu_f1`` / ``gpu_f3`` (point_* on one GPU), ``paper_s_f1`` / ``paper_s_f3``,
 ``paper_f_f1`` / ``paper_f_f3`` (frozen backbone), ``speedrun_f1`` / ``speedrun_f3`` (from nothing in a
 wall-clock budget on the CPU box), ``centre_f1`` / ``centre_f3`` (the speedrun stages with the centre head and
 image proposals), ``tiny_f1`` / ``tiny_f3`` (tests).
@@ -167,40 +168,35 @@ def f5() -> Config:
     return cfg.replace(model=cfg.model.replace(hist_len=5))
 
 
-# The shipped model (pfjax/assets/model; `pfjax track` and `pfjax demo` use it by default): the cpu_default
-# model with two pfjax options beyond the paper (off in paper_s / paper_f; measured in BENCHMARKS.md and
-# docs/RESEARCH_LOG.md): the 3-D position embedding alone on the keys, and DETR3D-style point sampling under
-# every query's reference point and under every decoder layer's boxes.
-SHIPPED_OPTIONS = dict(multiview_pe=False, point_sampling=True, point_sampling_layers=True)
+# The point-sampling stages (the shipped model of 2026-12-17, and what the speedrun, centre and gpu stages build
+# on): the cpu_default model with two pfjax options beyond the paper (off in paper_s / paper_f; measured in
+# BENCHMARKS.md and docs/RESEARCH_LOG.md): the 3-D position embedding alone on the keys, and DETR3D-style point
+# sampling under every query's reference point and under every decoder layer's boxes.
+POINT_OPTIONS = dict(multiview_pe=False, point_sampling=True, point_sampling_layers=True)
 
 
-def _shipped_stage(stage_fn, name: str, **train) -> Config:
+def _point_stage(stage_fn, name: str, **train) -> Config:
     cfg = stage_fn()
-    return cfg.replace(name=name, model=cfg.model.replace(**SHIPPED_OPTIONS),
+    return cfg.replace(name=name, model=cfg.model.replace(**POINT_OPTIONS),
                        tracker=cfg.tracker.replace(record_threshold=0.3), train=cfg.train.replace(**train))
 
 
-def shipped_f1() -> Config:
-    """The shipped model's detector stage: f1 (B=2, lr 4e-4, backbone at the full lr) with SHIPPED_OPTIONS,
+def point_f1() -> Config:
+    """The point-sampling detector stage: f1 (B=2, lr 4e-4, backbone at the full lr) with POINT_OPTIONS,
     4000 steps (~1.1 s/step on the 2-core CPU box alone: ~75 min)."""
-    return _shipped_stage(f1, "shipped_f1")
+    return _point_stage(f1, "point_f1")
 
 
-def shipped_f3() -> Config:
-    """The shipped model's tracker stage, --init a shipped_f1 run: f3 with SHIPPED_OPTIONS, B=2 3-frame clips at
+def point_f3() -> Config:
+    """The point-sampling tracker stage, --init a point_f1 run: f3 with POINT_OPTIONS, B=2 3-frame clips at
     lr 5e-5 (warmup 20), 450 steps, 8 false-positive tracks per frame (``fp_tracks``), record threshold 0.3
-    (at the released 0.4 the shipped detector starts almost no track)."""
-    return _shipped_stage(f3, "shipped_f3", lr=5e-5, warmup_steps=20, total_steps=450, fp_tracks=8)
-
-
-def shipped() -> Config:
-    """The shipped model as it tracks: shipped_f3 (its model and tracker settings)."""
-    return shipped_f3().replace(name="shipped")
+    (at the released 0.4 such a detector starts almost no track)."""
+    return _point_stage(f3, "point_f3", lr=5e-5, warmup_steps=20, total_steps=450, fp_tracks=8)
 
 
 # The speedrun recipe (experiments/train_pftrack.py --profile cpu: from nothing to a tracker in a fixed wall-clock
 # budget on the 2-core CPU box; BENCHMARKS.md "Time to track" keeps or drops each option by its effect at equal
-# wall time): the shipped stages plus the learning-speed options below (pfjax options, off in paper_s / paper_f).
+# wall time): the point-sampling stages plus the learning-speed options below (pfjax options, off in paper_s / paper_f).
 SPEEDRUN_MODEL = dict(zero_box_init=True, ref_refinement=True, num_queries=300)
 SPEEDRUN_TRAIN = dict(dn_queries=True)
 
@@ -212,14 +208,14 @@ def _speedrun_stage(stage_fn, name: str) -> Config:
 
 
 def speedrun_f1() -> Config:
-    """shipped_f1 + SPEEDRUN_MODEL / SPEEDRUN_TRAIN; experiments/train_pftrack.py --profile cpu sets total_steps
+    """point_f1 + SPEEDRUN_MODEL / SPEEDRUN_TRAIN; experiments/train_pftrack.py --profile cpu sets total_steps
     from the step time it measures."""
-    return _speedrun_stage(shipped_f1, "speedrun_f1")
+    return _speedrun_stage(point_f1, "speedrun_f1")
 
 
 def speedrun_f3() -> Config:
-    """shipped_f3 + SPEEDRUN_MODEL / SPEEDRUN_TRAIN, --init a speedrun_f1 run."""
-    return _speedrun_stage(shipped_f3, "speedrun_f3")
+    """point_f3 + SPEEDRUN_MODEL / SPEEDRUN_TRAIN, --init a speedrun_f1 run."""
+    return _speedrun_stage(point_f3, "speedrun_f3")
 
 
 # Depth first (docs/METHOD.md §9): the centre head replaces the aux 2-D head (targets every visible object owns,
@@ -252,22 +248,48 @@ def centre_f3() -> Config:
                        tracker=cfg.tracker.replace(nms_radius=CENTRE_NMS_RADIUS))
 
 
+# The shipped model (pfjax/assets/model; `pfjax track` and `pfjax demo` use it by default): the centre stages at
+# 704x256 with the stride-8 stage in the centre head and a 32-pixel key grid (experiments/models/centre_f1, the
+# legs of BENCHMARKS.md "Depth first"), then a tracker stage whose tracks move onto the image proposals and whose
+# births do not duplicate a live track, trained with the image branch frozen (experiments/models/centre_f3,
+# BENCHMARKS.md "A PF-Track that tracks").
+SHIPPED_MODEL = dict(centre_skip=True, image_size=(704, 256), key_stride=32)
+SHIPPED_TRACKER = dict(relocalise_radius=2.0, birth_nms=True, freeze_image=True)
+
+
+def shipped_f1() -> Config:
+    """The shipped model's detector stage: centre_f1 + SHIPPED_MODEL (its legs --init each other, the last
+    from experiments/models/centre_f1)."""
+    return override(centre_f1(), name="shipped_f1", **SHIPPED_MODEL)
+
+
+def shipped_f3() -> Config:
+    """The shipped model's tracker stage, --init a shipped_f1 run: centre_f3 + SHIPPED_MODEL + SHIPPED_TRACKER,
+    403 steps (25 minutes at 2.92 s/step on the 2-core CPU box alone)."""
+    return override(centre_f3(), name="shipped_f3", total_steps=403, **SHIPPED_MODEL, **SHIPPED_TRACKER)
+
+
+def shipped() -> Config:
+    """The shipped model as it tracks: shipped_f3 (its model and tracker settings)."""
+    return shipped_f3().replace(name="shipped")
+
+
 def _gpu_stage(stage_fn, name: str, **train) -> Config:
     cfg = stage_fn()
     return cfg.replace(name=name, train=cfg.train.replace(keep_checkpoints=2, **train))
 
 
 def gpu_f1() -> Config:
-    """shipped_f1 on one GPU (experiments/train_pftrack.py --profile gpu): B=16, lr 4e-4 (warmup 100);
+    """point_f1 on one GPU (experiments/train_pftrack.py --profile gpu): B=16, lr 4e-4 (warmup 100);
     train_pftrack.py sets total_steps from the step time it measures."""
-    return _gpu_stage(shipped_f1, "gpu_f1", batch_size=16, total_steps=3000, warmup_steps=100,
+    return _gpu_stage(point_f1, "gpu_f1", batch_size=16, total_steps=3000, warmup_steps=100,
                       checkpoint_every=500, log_every=10)
 
 
 def gpu_f3() -> Config:
-    """shipped_f3 on one GPU, --init a gpu_f1 run: B=8 3-frame clips, lr 2e-4 (shipped_f3's 5e-5 at B=2,
+    """point_f3 on one GPU, --init a gpu_f1 run: B=8 3-frame clips, lr 2e-4 (point_f3's 5e-5 at B=2,
     scaled with the batch; warmup 50), backbone lr x0.1; total_steps set by experiments/train_pftrack.py."""
-    return _gpu_stage(shipped_f3, "gpu_f3", batch_size=8, total_steps=1000, lr=2e-4, warmup_steps=50,
+    return _gpu_stage(point_f3, "gpu_f3", batch_size=8, total_steps=1000, lr=2e-4, warmup_steps=50,
                       checkpoint_every=250, log_every=10)
 
 
@@ -319,7 +341,8 @@ def paper_f_f3() -> Config:
                   gridmask_prob=0.7, gt_capacity=128, checkpoint_every=1000)
 
 
-CONFIGS.update(f1=f1, f3=f3, f5=f5, shipped=shipped, shipped_f1=shipped_f1, shipped_f3=shipped_f3, gpu_f1=gpu_f1,
+CONFIGS.update(f1=f1, f3=f3, f5=f5, shipped=shipped, shipped_f1=shipped_f1, shipped_f3=shipped_f3,
+               point_f1=point_f1, point_f3=point_f3, gpu_f1=gpu_f1,
                gpu_f3=gpu_f3, speedrun_f1=speedrun_f1, speedrun_f3=speedrun_f3, centre_f0=centre_f0, centre_f1=centre_f1, centre_f3=centre_f3, tiny_f1=tiny_f1, tiny_f3=tiny_f3, paper_s_f1=paper_s_f1, paper_s_f3=paper_s_f3,
                paper_f_f1=paper_f_f1, paper_f_f3=paper_f_f3)
 

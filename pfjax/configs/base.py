@@ -228,6 +228,11 @@ class TrainConfig(_Replace):
     fp_tracks: int = 0                 # pfjax option (MOTR's false-positive track insertion, not in the
                                        # released code): per frame the n best-scoring unmatched fresh queries
                                        # become tracks holding no GT, background next frame (pfjax.train.assignment)
+    # pfjax option (not in the released code; CO-MOT's point that MOTR's exclusive assignment starves the fresh
+    # queries): fresh queries are matched against every GT of the frame, also those a track holds, so they stay
+    # the f1 detector; one on a held GT is a positive but is never born (tracker.birth_nms drops such births at
+    # inference). docs/METHOD.md §9.7.
+    fresh_on_tracked: bool = False
     matcher: str = "hungarian_host"    # pfjax.train.matching.MATCHERS (scipy on the host, as the released
                                        # code's HungarianAssigner3D; "hungarian": optax's jitted solver)
     cls_weight: float = 2.0            # focal, in the cost and the loss
@@ -261,6 +266,9 @@ class Config(_Replace):
         if self.train.image_only and self.train.freeze_image:
             raise ValueError("config fields image_only=True and freeze_image=True: the first trains only the image "
                              "branch, the second freezes it; give one")
+        if self.train.fresh_on_tracked and not self.tracker.birth_nms:
+            raise ValueError("config field fresh_on_tracked=True: its fresh queries also fire on tracked objects, so "
+                             "the tracker needs birth_nms=True (and nms_radius) to start no second track on them")
         if self.train.image_only and not self.model.centre_head:
             raise ValueError("config field image_only=True: trains the image branch on the centre head's terms, "
                              "needs centre_head=True")

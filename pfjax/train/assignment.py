@@ -6,7 +6,8 @@ Per frame, with Q = [M fresh detection queries ; K track slots]:
   frame; if it is absent the slot is background for this frame and is then dropped (never
   re-matched);
 * fresh queries are Hungarian-matched (focal + L1 cost) against the GT that no track holds,
-  separately for every decoder layer;
+  separately for every decoder layer (pfjax option ``train.fresh_on_tracked``: against every GT; a
+  fresh query on a held GT is then a positive that is not born, ``untracked``);
 * the last decoder layer's match decides which fresh queries become tracks; the refined
   outputs are supervised with that same assignment; only matched queries propagate
   (training has no false-positive or extended tracks);
@@ -27,6 +28,7 @@ import jax.numpy as jnp
 from pfjax.train import matching
 
 NO_GT = -1
+ON_HELD = -2   # ``untracked``: a fresh query matched to a GT a track holds (not born, not a false-positive track)
 
 
 def track_targets(live, slot_gt, gt_ids, gt_mask):
@@ -38,15 +40,17 @@ def track_targets(live, slot_gt, gt_ids, gt_mask):
 
 
 def assign(outputs, live, slot_gt, targets, *, num_queries: int, strategy: str = "hungarian",
-           cls_weight: float = matching.CLS_COST_WEIGHT, l1_weight: float = matching.L1_COST_WEIGHT):
+           cls_weight: float = matching.CLS_COST_WEIGHT, l1_weight: float = matching.L1_COST_WEIGHT,
+           fresh_on_tracked: bool = False):
     """One frame -> (layer_index [L, Q], refined_index [Q]): GT column per query, -1 background.
+    ``fresh_on_tracked``: the fresh queries are matched against every GT, also those a track holds.
 
     outputs: FrameOutputs (cls_logits [L, Q, C], boxes [L, Q, 10], valid [Q]); targets: one
     frame's gt_boxes [G, 10], gt_labels [G], gt_ids [G], gt_mask [G].
     """
     m = num_queries
     slot_index, held = track_targets(live, slot_gt, targets["gt_ids"], targets["gt_mask"])
-    free = targets["gt_mask"] & ~held
+    free = targets["gt_mask"] if fresh_on_tracked else targets["gt_mask"] & ~held
     fresh = matching.match_layers(
         logits=outputs.cls_logits[:, :m], boxes=outputs.boxes[:, :m], gt_boxes=targets["gt_boxes"],
         gt_labels=targets["gt_labels"], gt_mask=free, query_mask=outputs.valid[:m], strategy=strategy,
@@ -54,6 +58,16 @@ def assign(outputs, live, slot_gt, targets, *, num_queries: int, strategy: str =
     num_layers = fresh.shape[0]
     layer_index = jnp.concatenate([fresh, jnp.broadcast_to(slot_index, (num_layers,) + slot_index.shape)], 1)
     return jax.lax.stop_gradient(layer_index), jax.lax.stop_gradient(layer_index[-1])
+
+
+def untracked(refined_index, live, slot_gt, targets, *, num_queries: int):
+    """refined_index [Q] with the fresh queries matched to a GT a track holds set to ON_HELD, for the births only:
+    ``train.fresh_on_tracked`` trains them as positives but starts no second track on a held GT, nor a
+    false-positive one."""
+    _, held = track_targets(live, slot_gt, targets["gt_ids"], targets["gt_mask"])
+    fresh = jnp.arange(refined_index.shape[0]) < num_queries
+    on_held = fresh & (refined_index >= 0) & held[jnp.clip(refined_index, 0)]
+    return jnp.where(on_held, ON_HELD, refined_index)
 
 
 def track_sources(refined_index, scores, *, num_queries: int, fp_tracks: int = 0):
@@ -71,8 +85,8 @@ def track_sources(refined_index, scores, *, num_queries: int, fp_tracks: int = 0
     s = jax.lax.stop_gradient(scores[:m])
     candidate, priority = matched, s
     if fp_tracks > 0:
-        _, top = jax.lax.top_k(jnp.where(matched, -jnp.inf, s), fp_tracks)
-        candidate = matched | jnp.zeros((m,), bool).at[top].set(True)
+        _, top = jax.lax.top_k(jnp.where(refined_index[:m] == -1, s, -jnp.inf), fp_tracks)   # background only
+        candidate = matched | (jnp.zeros((m,), bool).at[top].set(True) & (refined_index[:m] == -1))
         priority = jnp.where(matched, s + 2.0, s)                     # scores are in [0, 1]: matched first
     births, _ = allocate_births(candidate, priority, ~keep)
     source = jnp.where(keep, m + jnp.arange(k, dtype=jnp.int32), births)

@@ -77,7 +77,7 @@ def frame_loss(outputs, live, slot_gt, targets, cfg, lidar2img=None):
     m = cfg.model.num_queries
     layer_index, refined_index = assignment.assign(outputs, live, slot_gt, targets, num_queries=m,
                                                    strategy=t.matcher, cls_weight=t.cls_weight,
-                                                   l1_weight=t.l1_weight)
+                                                   l1_weight=t.l1_weight, fresh_on_tracked=t.fresh_on_tracked)
     kw = dict(gt_boxes=targets["gt_boxes"], gt_labels=targets["gt_labels"], query_mask=outputs.valid,
               cls_weight=t.cls_weight, l1_weight=t.l1_weight, code_weights=t.code_weights,
               alpha=t.focal_alpha, gamma=t.focal_gamma)
@@ -145,7 +145,10 @@ def clip_loss(params, cfg, clip, rng):
                                          rng=jax.random.fold_in(rng, t), **dn)
         terms, refined_index, num_pos = frame_loss(outputs, state.live, slot_gt, targets, cfg, frame["lidar2img"])
         num_tracks = state.live.sum()
-        state, slot_gt = assignment.next_state(cfg, state, outputs, refined_index, targets["gt_ids"])
+        born = refined_index
+        if cfg.train.fresh_on_tracked:   # fresh queries on held GT are positives, not births
+            born = assignment.untracked(refined_index, state.live, slot_gt, targets, num_queries=cfg.model.num_queries)
+        state, slot_gt = assignment.next_state(cfg, state, outputs, born, targets["gt_ids"])
         # Centre error of every matched refined box (metrics; the learning test's criterion).
         pos = refined_index >= 0
         gt_c = targets["gt_boxes"][jnp.clip(refined_index, 0)][:, :2]
