@@ -9,6 +9,10 @@ For every track whose first box (score >= ``--min-score``) lies within 2 m of a 
   boxes of a track, global frame (1: the track moves with its object; 0: it stays where it was);
 * the object's median speed and the track boxes' median decoded speed on the same steps.
 
+First, over every track of the submission: how many tracks start, how many boxes each has, the boxes a
+frame and their scores' quartiles (the count that fell by half in the f3 continuations, BENCHMARKS.md
+"Scoring on 16-scene worlds").
+
     python experiments/track_drift.py --results R.json --dataroot worlds/val_s2 [--split val]
 
 Result (2026-12-17, 2-vCPU AMD EPYC box), f3_sh step 450 (BENCHMARKS.md "Do the tracks follow their objects?") tracked on
@@ -51,6 +55,18 @@ def tracks_on_objects(results: dict, gt: dict, samples: dict, min_score: float =
         if d.min() < radius:
             out[key] = (b["tracking_name"], same[int(np.argmin(d))].tracking_id, track[first:])
     return out
+
+
+def track_summary(results: dict, samples: dict) -> dict:
+    """Every track of a submission (results: sample token -> boxes) -> dict(tracks: ids started (per scene),
+    boxes_per_track, boxes_per_frame, score_quartiles (25 / 50 / 75 %), and per class ``class_tracks``)."""
+    length = collections.Counter((samples[tok]["scene_token"], b["tracking_id"], b["tracking_name"])
+                                 for tok, boxes in results.items() for b in boxes)
+    scores = [b["tracking_score"] for boxes in results.values() for b in boxes]
+    return dict(tracks=len(length), boxes_per_track=float(np.mean(list(length.values()))) if length else 0.0,
+                boxes_per_frame=len(scores) / max(len(results), 1),
+                score_quartiles=[float(q) for q in np.percentile(scores, [25, 50, 75])] if scores else [],
+                class_tracks=dict(collections.Counter(name for _, _, name in length)))
 
 
 def drift_report(tracks: dict, instances: dict, max_age: int = 8) -> dict:
@@ -110,6 +126,10 @@ def main(argv=None):
     gt = tables.filter_boxes(every, TRACKING["class_range"])
     instances = {tok: {g.tracking_id: tuple(g.translation[:2]) for g in boxes} for tok, boxes in every.items()}
     report = drift_report(tracks_on_objects(data, gt, tables.samples, args.min_score), instances, args.max_age)
+    s = track_summary(data, tables.samples)
+    print(f"{args.results}: {s['tracks']} tracks started, {s['boxes_per_track']:.1f} boxes each, "
+          f"{s['boxes_per_frame']:.1f} boxes a frame, score quartiles "
+          + " / ".join(f"{q:.2f}" for q in s["score_quartiles"]) + f"; per class {s['class_tracks']}")
     print(f"{args.results}: tracks born within 2 m of an object (first box with score >= {args.min_score:g})")
     for name, r in sorted(report.items(), key=lambda kv: -kv[1]["tracks"]):
         print(f"{name}: {r['tracks']} tracks, follow ratio {r['follow']:.2f} over {r['steps']} steps, object speed "

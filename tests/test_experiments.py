@@ -247,6 +247,9 @@ def test_track_drift_follow_ratio_and_distance_by_age():
     assert s["object_speed"] == pytest.approx(2.0) and s["decoded_speed"] == pytest.approx(2.0)
     both = track_drift.drift_report(tracks, instances, max_age=4)["pedestrian"]
     assert both["tracks"] == 3 and both["n"] == [3, 2, 2, 2]
+    s = track_drift.track_summary(results, samples)     # 4 tracks, 14 boxes over 4 frames
+    assert s["tracks"] == 4 and s["boxes_per_track"] == pytest.approx(14 / 4) and s["boxes_per_frame"] == 3.5
+    assert s["score_quartiles"][1] == pytest.approx(0.9) and s["class_tracks"] == {"pedestrian": 4}
 
 
 def test_over_seeds_gives_each_rows_mean_and_spread():

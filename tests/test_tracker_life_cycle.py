@@ -246,6 +246,23 @@ def test_birth_needs_score_strictly_above_record_threshold_but_exact_threshold_i
     np.testing.assert_allclose(float(state.box[slot, 0]), 9.5, atol=1e-5)   # committed
 
 
+def test_birth_threshold_moves_births_only():
+    """``tracker.birth_threshold``: fresh queries are born above it, while a live track's confident / extended
+    decision still reads record_threshold."""
+    cfg = tiny_cfg(record_threshold=0.4, birth_threshold=0.2)
+    out = make_outputs(cfg, dets=[(0, 0.3, (5.0, 0.0, 0.0), (0.0, 0.0)), (1, 0.15, (9.0, 0.0, 0.0), (0.0, 0.0))])
+    state, _, aux = run_frame(cfg, tracker.init_state(cfg), out)
+    assert int(aux["births"]) == 1                           # 0.3 > 0.2 is born, 0.15 is not
+    slot = int(np.flatnonzero(np.asarray(state.live))[0])
+    np.testing.assert_allclose(float(state.box[slot, 0]), 5.0, atol=1e-5)
+    state, _, _ = run_frame(cfg, state, make_outputs(cfg, tracks=[(slot, 0.3, (5.5, 0.0, 0.0), (0.0, 0.0))]))
+    assert bool(state.extended[slot]) and int(state.misses[slot]) == 1   # 0.3 < record 0.4: extended
+    _, _, aux = run_frame(tiny_cfg(record_threshold=0.4), tracker.init_state(CFG), out)
+    assert int(aux["births"]) == 0                           # without it: born above 0.4 only
+    with pytest.raises(ValueError, match="birth_threshold"):
+        tiny_cfg(birth_threshold=1.5)
+
+
 def test_no_extension_low_score_non_tracking_class_is_removed():
     """docs/METHOD.md §5.2: a track whose argmax class leaves the 7 tracking classes is removed, also
     when (extension off) a low-score frame's noisy outputs are taken."""

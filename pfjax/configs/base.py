@@ -165,6 +165,9 @@ class ModelConfig(_Replace):
 class TrackerConfig(_Replace):
     num_slots: int = 300               # K track slots (static capacity)
     record_threshold: float = 0.4      # birth / confident-frame threshold (§4-5)
+    # pfjax option, not in PF-Track (one threshold for both there): a fresh query is born above birth_threshold
+    # instead; None = record_threshold (measured lower: BENCHMARKS.md "Scoring on 16-scene worlds")
+    birth_threshold: float | None = None
     extension: bool = True             # track extension (paper Alg. B)
     max_age: int = 7                   # consecutive misses until death (< fut_len)
     emit_extended: bool = True         # output extended (low-score) tracks too
@@ -188,6 +191,9 @@ class TrackerConfig(_Replace):
         if self.nms_radius and (len(self.nms_radius) != 10 or not all(r >= 0 for r in self.nms_radius)):
             raise ValueError(f"config field nms_radius={self.nms_radius!r}: give 10 radii >= 0 (metres, one per "
                              "detection class) or () for no NMS")
+        if self.birth_threshold is not None and not 0.0 <= self.birth_threshold <= 1.0:
+            raise ValueError(f"config field birth_threshold={self.birth_threshold!r}: give a score in [0, 1] or None "
+                             "(= record_threshold)")
         if self.birth_nms and not self.nms_radius:
             raise ValueError("config field birth_nms=True needs nms_radius (10 radii, metres): give both")
 

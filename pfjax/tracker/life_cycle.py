@@ -129,7 +129,8 @@ def life_cycle(cfg, state: TrackerState, outputs):
     commit_low = jnp.zeros_like(keep_low) if t.extension else keep_low & tracking_trk
     committed = (confident & tracking_trk) | commit_low
     source = jnp.where(committed, M + jnp.arange(K), -1)
-    candidate = (scores[:M] > t.record_threshold) & tracking[:M] & outputs.valid[:M]   # birth: score > 0.4 (§5.1)
+    birth = t.record_threshold if t.birth_threshold is None else t.birth_threshold
+    candidate = (scores[:M] > birth) & tracking[:M] & outputs.valid[:M]   # birth: score > 0.4 (§5.1)
     # Births into slots that are free after this frame's commits/extensions.
     free = ~(committed | extend)
     if t.birth_nms:
