@@ -85,8 +85,9 @@ def track_sources(refined_index, scores, *, num_queries: int, fp_tracks: int = 0
     s = jax.lax.stop_gradient(scores[:m])
     candidate, priority = matched, s
     if fp_tracks > 0:
-        _, top = jax.lax.top_k(jnp.where(refined_index[:m] == -1, s, -jnp.inf), fp_tracks)   # background only
-        candidate = matched | (jnp.zeros((m,), bool).at[top].set(True) & (refined_index[:m] == -1))
+        background = refined_index[:m] == -1                        # not ON_HELD (a positive on a tracked GT)
+        _, top = jax.lax.top_k(jnp.where(background, s, -jnp.inf), fp_tracks)
+        candidate = matched | (jnp.zeros((m,), bool).at[top].set(True) & background)
         priority = jnp.where(matched, s + 2.0, s)                     # scores are in [0, 1]: matched first
     births, _ = allocate_births(candidate, priority, ~keep)
     source = jnp.where(keep, m + jnp.arange(k, dtype=jnp.int32), births)
