@@ -381,7 +381,7 @@ LEGACY_VALUES = {ModelConfig: {"multiview_pe": False}, TrainConfig: {"valid_flag
 REMOVED_FIELDS = {
     BackboneConfig: {"dtype": "float32"},
     ModelConfig: {"aux_2d_pe": False, "image_queries": 0, "image_query_peaks": False},
-    TrackerConfig: {"extended_score": "current", "birth_suppression": 0.0, "reanchor": 0.0},
+    TrackerConfig: {"extended_score": "current", "birth_suppression": 0.0, "reanchor": 0.0, "history_velocity": 0.0},
     TrainConfig: {"track_ref_noise": 0.0, "pe_align_weight": 0.0, "extra": ()},
     Config: {"note": None},
 }

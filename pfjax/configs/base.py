@@ -131,7 +131,19 @@ class ModelConfig(_Replace):
     # decoder, onto the best proposal within relocalise_radius metres (xy), which then leaves the fresh queries
     # (needs num_proposals); 0 = off (PF-Track: the decoder refines around the propagated point).
     relocalise_radius: float = 0.0
+    # pfjax option (issue 32's "a velocity target the images can answer: two frames"; PETRv2's temporal memory, not
+    # in PF-Track): the previous frame's camera tokens join the decoder's memory (detached), their 3-D position
+    # embedding from that frame's cameras expressed in this frame's LiDAR coordinates, plus a learned embedding that
+    # marks them; a scene's or clip's first frame sees its own tokens there (docs/METHOD.md §9.8).
+    prev_frame_keys: bool = False
     backbone: BackboneConfig = BackboneConfig()
+
+    @property
+    def num_keys(self) -> int:
+        """Camera tokens of one frame in the decoder's memory: N x h x w at key_stride."""
+        w, h = self.image_size
+        r = self.key_stride // self.stride
+        return self.num_cameras * (h // self.stride // r) * (w // self.stride // r)
 
     def __post_init__(self):
         if self.query_feat not in ("zeros", "learned"):

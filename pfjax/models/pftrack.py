@@ -44,6 +44,7 @@ class FrameOutputs:
     centre_out: jax.Array = None    # [N, h', w', A * 20 + 1] centre head (model.centre_head, pfjax.models.centre_head)
     dn_logits: jax.Array = None     # [L, D, 10] denoising queries (training with train.dn_queries), every layer
     dn_boxes: jax.Array = None      # [L, D, 10]
+    keys: jax.Array = None          # [N h w, C] this frame's camera tokens (model.prev_frame_keys: the next frame's memory)
 
     @property
     def scores(self):
@@ -67,6 +68,8 @@ class PFTrack(nn.Module):
                                                       tuple(c.position_range), c.key_stride, c.pe_pixel_offset)
         if c.multiview_pe:
             self.multiview_embedding = MultiviewEmbedding(C)
+        if c.prev_frame_keys:
+            self.prev_frame_embedding = self.param("prev_frame_embedding", nn.initializers.zeros, (C,))
         self.query_pe = QueryPositionEmbedding(C)
         self.det_ref = self.param("det_ref", nn.initializers.uniform(1.0), (c.num_queries - c.num_proposals, 3))
         if c.query_feat == "learned":   # the released tracker's query_feat_embedding (zero-initialised)
@@ -113,10 +116,12 @@ class PFTrack(nn.Module):
         return fmap, (self.centre_head(fmap, lidar2img, fine) if c.centre_head else None)
 
     def __call__(self, images, lidar2img, track_feat, track_ref, track_queue, track_queue_mask,
-                 track_valid, train=False, dn_ref=None, dn_valid=None):
+                 track_valid, train=False, dn_ref=None, dn_valid=None, prev_keys=None, prev_lidar2img=None):
         """images uint8 [N, H, W, 3], lidar2img [N, 4, 4]; track_* [K, ...] (sanitised by the
         caller: dead slots hold zeros); training's denoising queries (``train.dn_queries``) dn_ref
-        [D, 3] normalised, dn_valid [D] -> dict of FrameOutputs fields."""
+        [D, 3] normalised, dn_valid [D]; ``model.prev_frame_keys``: the previous frame's tokens prev_keys [N h w, C]
+        and its cameras in this frame's LiDAR coordinates prev_lidar2img [N, 4, 4] (all zeros or None: no previous
+        frame) -> dict of FrameOutputs fields."""
         c = self.cfg
         pc = tuple(c.pc_range)
         M, K, C = c.num_queries, track_feat.shape[0], c.embed_dim
@@ -132,10 +137,19 @@ class PFTrack(nn.Module):
             r = c.key_stride // c.stride
             keys = nn.avg_pool(fmap, (r, r), strides=(r, r))
         n, h, w, _ = keys.shape
-        mem_pos = self.position_embedding(lidar2img.astype(jnp.float32), h, w)
-        if c.multiview_pe:
-            mem_pos = mem_pos + self.multiview_embedding(n, h, w)
+        view_pe = self.multiview_embedding(n, h, w) if c.multiview_pe else 0.0    # [N, h, w, C]
+        mem_pos = self.position_embedding(lidar2img.astype(jnp.float32), h, w) + view_pe
         memory, mem_pos = keys.reshape(n * h * w, C), mem_pos.reshape(n * h * w, C)
+        frame_keys = None
+        if c.prev_frame_keys:   # [this frame's N h w ; the previous frame's N h w] tokens
+            frame_keys = memory
+            if prev_keys is None:
+                prev_keys, prev_lidar2img = memory, jnp.zeros_like(lidar2img)
+            has_prev = jnp.any(prev_lidar2img != 0)
+            prev_keys = jnp.where(has_prev, jax.lax.stop_gradient(prev_keys).astype(memory.dtype), memory)
+            prev_l2i = jnp.where(has_prev, prev_lidar2img, lidar2img).astype(jnp.float32)
+            prev_pos = (self.position_embedding(prev_l2i, h, w) + view_pe).reshape(n * h * w, C) + self.prev_frame_embedding
+            memory, mem_pos = jnp.concatenate([memory, prev_keys], 0), jnp.concatenate([mem_pos, prev_pos], 0)
         # Queries: [M fresh ; K track slots].
         det_x = self.det_feat.astype(fmap.dtype) if c.query_feat == "learned" else jnp.zeros((M, C), fmap.dtype)
         x = jnp.concatenate([det_x, track_feat], 0)
@@ -217,7 +231,7 @@ class PFTrack(nn.Module):
             refined_ref=jnp.clip(box_ref(r_boxes, pc), 0.0, 1.0), queue_feat=queue,
             queue_mask=queue_mask, valid=valid,
             image_logits=image_logits, centre_out=centre_out,
-            dn_logits=dn_logits, dn_boxes=dn_boxes)
+            dn_logits=dn_logits, dn_boxes=dn_boxes, keys=frame_keys)
 
 
 def dummy_track_inputs(cfg):
@@ -252,12 +266,13 @@ def image_branch(params, cfg, frame):
 
 
 def apply_model(params, cfg, frame, track_feat, track_ref, track_queue, track_queue_mask,
-                track_valid, *, train, rng=None, dn_ref=None, dn_valid=None):
+                track_valid, *, train, rng=None, dn_ref=None, dn_valid=None, prev_keys=None, prev_lidar2img=None):
     """Raw model call on arrays -> (FrameOutputs, aux)."""
     rngs = {"dropout": fast_key(rng)} if (train and rng is not None) else {}
     out = PFTrack(cfg.model).apply({"params": params}, frame["images"], frame["lidar2img"],
                                    track_feat, track_ref, track_queue, track_queue_mask,
-                                   track_valid, train=train, rngs=rngs, dn_ref=dn_ref, dn_valid=dn_valid)
+                                   track_valid, train=train, rngs=rngs, dn_ref=dn_ref, dn_valid=dn_valid,
+                                   prev_keys=prev_keys, prev_lidar2img=prev_lidar2img)
     outputs = FrameOutputs(**out)
     aux = dict(num_valid=jnp.sum(outputs.valid))
     return outputs, aux
@@ -267,8 +282,9 @@ def frame_forward(params, cfg, state, frame, *, train, rng=None, dn_ref=None, dn
     """One frame of PF-Track on [M fresh ; K track slots of ``state``] -> (FrameOutputs, aux).
 
     ``state`` is a ``pfjax.tracker.TrackerState`` (read: feat, ref, queue_feat, queue_mask,
-    live). Slots that are not live are replaced by zeros before the model sees them and are
-    masked in every attention, so garbage there never reaches a live output.
+    live; with ``model.prev_frame_keys`` prev_keys, prev_lidar2img). Slots that are not live are replaced by
+    zeros before the model sees them and are masked in every attention, so garbage there never reaches a live
+    output.
     """
     live = state.live
     feat = jnp.where(live[:, None], state.feat, 0.0)
@@ -276,4 +292,4 @@ def frame_forward(params, cfg, state, frame, *, train, rng=None, dn_ref=None, dn
     queue = jnp.where(live[:, None, None] & state.queue_mask[..., None], state.queue_feat, 0.0)
     qmask = live[:, None] & state.queue_mask
     return apply_model(params, cfg, frame, feat, ref, queue, qmask, live, train=train, rng=rng,
-                       dn_ref=dn_ref, dn_valid=dn_valid)
+                       dn_ref=dn_ref, dn_valid=dn_valid, prev_keys=state.prev_keys, prev_lidar2img=state.prev_lidar2img)

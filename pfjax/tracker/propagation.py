@@ -5,7 +5,8 @@ In this order, for every slot (dead slots are moved too; nobody reads them):
     **in normalised [0, 1] space**; the stored forecast shifts by one step (last step repeated);
  2. ego motion by ``frame['prev2cur']`` (frame t-1 LiDAR -> frame t LiDAR): reference point and
     box centre; with ``tracker.ego_rotate`` also yaw, velocity and the stored forecast;
- 3. positional embeddings are recomputed by the next ``frame_forward`` from ``ref``.
+ 3. positional embeddings are recomputed by the next ``frame_forward`` from ``ref``; with
+    ``model.prev_frame_keys`` the kept cameras of frame t-1 are re-expressed from frame t's LiDAR frame.
 Training calls the same function; ``motion`` is stored detached, so gradients flow through
 ``ref`` (and ``feat``) only.
 """
@@ -45,7 +46,18 @@ def ego_motion(cfg, state, prev2cur):
         box = box.at[:, 6].set(s * ct + c * st).at[:, 7].set(c * ct - s * st)
         box = box.at[:, 8:10].set(box[:, 8:10] @ r2.T)
         motion = motion @ r2.T
-    return state.replace(ref=normalize_centre(ref_m, pc), box=box, motion=motion)
+    state = state.replace(ref=normalize_centre(ref_m, pc), box=box, motion=motion)
+    if state.prev_lidar2img is not None:   # previous cameras: frame t LiDAR -> frame t-1 LiDAR -> image
+        state = state.replace(prev_lidar2img=state.prev_lidar2img @ geometry.invert_transform(m, xp=jnp))
+    return state
+
+
+def remember_frame(state, outputs, frame):
+    """``model.prev_frame_keys``: keep this frame's camera tokens and cameras for the next frame's memory."""
+    if state.prev_keys is None:
+        return state
+    return state.replace(prev_keys=outputs.keys.astype(state.prev_keys.dtype),
+                         prev_lidar2img=frame["lidar2img"].astype(jnp.float32))
 
 
 def propagate(cfg, state, next_frame):

@@ -16,7 +16,7 @@ import jax
 
 from pfjax.models.pftrack import frame_forward
 from pfjax.tracker.life_cycle import emit, life_cycle
-from pfjax.tracker.propagation import propagate
+from pfjax.tracker.propagation import propagate, remember_frame
 from pfjax.tracker.state import TrackerState, init_state
 
 def step(params, cfg, state: TrackerState, frame, rng=None):
@@ -30,6 +30,7 @@ def step(params, cfg, state: TrackerState, frame, rng=None):
     out, _ = frame_forward(params, cfg, state, frame, train=False,
                            rng=jax.random.fold_in(rng, state.frame_index))
     state, _ = life_cycle(cfg, state, out)
+    state = remember_frame(state, out, frame)
     outputs = emit(cfg, state)
     return state.replace(frame_index=state.frame_index + 1), outputs
 

@@ -36,15 +36,24 @@ class TrackerState:
     overflow: jax.Array     # [] bool, sticky: some birth found no free slot
     frame_index: jax.Array  # [] int32, frames processed (rng = fold_in(rng, frame_index))
     timestamp: jax.Array    # [] float32, seconds, of the last processed frame
+    # model.prev_frame_keys (else None): the last processed frame's camera tokens and its cameras, the latter in the
+    # current LiDAR frame after propagation (all zeros: no frame yet)
+    prev_keys: jax.Array = None        # [N h w, C]
+    prev_lidar2img: jax.Array = None   # [N, 4, 4]
 
     @property
     def num_slots(self) -> int:
         return self.live.shape[-1]
 
 
-def empty(num_slots: int, embed_dim: int, hist_len: int, fut_len: int, dtype=jnp.float32) -> TrackerState:
-    """The one allocator: an empty state (no live track, ids -1, next id 0)."""
+def empty(num_slots: int, embed_dim: int, hist_len: int, fut_len: int, dtype=jnp.float32,
+          num_keys: int = 0, num_cameras: int = 0) -> TrackerState:
+    """The one allocator: an empty state (no live track, ids -1, next id 0; num_keys > 0: room for a frame's
+    camera tokens, ``model.prev_frame_keys``)."""
     K, C, H, F = num_slots, embed_dim, hist_len, fut_len
+    memory = {}
+    if num_keys:
+        memory = dict(prev_keys=jnp.zeros((num_keys, C), dtype), prev_lidar2img=jnp.zeros((num_cameras, 4, 4), jnp.float32))
     return TrackerState(
         feat=jnp.zeros((K, C), dtype), ref=jnp.full((K, 3), 0.5, dtype),
         box=jnp.zeros((K, 10), dtype), logits=jnp.full((K, 10), -10.0, dtype),
@@ -54,10 +63,12 @@ def empty(num_slots: int, embed_dim: int, hist_len: int, fut_len: int, dtype=jnp
         motion=jnp.zeros((K, F, 2), dtype), queue_feat=jnp.zeros((K, H, C), dtype),
         queue_mask=jnp.zeros((K, H), bool), next_id=jnp.zeros((), jnp.int32),
         overflow=jnp.zeros((), bool), frame_index=jnp.zeros((), jnp.int32),
-        timestamp=jnp.zeros((), jnp.float32),
+        timestamp=jnp.zeros((), jnp.float32), **memory,
     )
 
 
 def init_state(cfg) -> TrackerState:
     """Empty state for a ``Config`` (a new scene: state and ids reset)."""
-    return empty(cfg.tracker.num_slots, cfg.model.embed_dim, cfg.model.hist_len, cfg.model.fut_len)
+    m = cfg.model
+    return empty(cfg.tracker.num_slots, m.embed_dim, m.hist_len, m.fut_len,
+                 num_keys=m.num_keys if m.prev_frame_keys else 0, num_cameras=m.num_cameras)

@@ -122,6 +122,7 @@ def clip_loss(params, cfg, clip, rng):
     written, no extension) plus ``slot_gt``; each frame: propagate -> frame_forward ->
     assignment + losses -> write the matched queries."""
     from pfjax.tracker import init_state, propagate
+    from pfjax.tracker.propagation import remember_frame
 
     if cfg.train.image_only:
         return image_clip_loss(params, cfg, clip)
@@ -149,6 +150,7 @@ def clip_loss(params, cfg, clip, rng):
         if cfg.train.fresh_on_tracked:   # fresh queries on held GT are positives, not births
             born = assignment.untracked(refined_index, state.live, slot_gt, targets, num_queries=cfg.model.num_queries)
         state, slot_gt = assignment.next_state(cfg, state, outputs, born, targets["gt_ids"])
+        state = remember_frame(state, outputs, frame)
         # Centre error of every matched refined box (metrics; the learning test's criterion).
         pos = refined_index >= 0
         gt_c = targets["gt_boxes"][jnp.clip(refined_index, 0)][:, :2]
