@@ -42,13 +42,15 @@ def recorded_config(path):
 
 
 def recorded_name(path) -> str | None:
-    """The config name (with overrides) a training run was started with: config.json ``config_name``."""
+    """The config name (with overrides) a training run was started with: config.json ``config_name``
+    (a shipped model's config.json: its ``config`` string)."""
     path = Path(path).resolve()
     for d in [path, *path.parents][:4]:
         f = d / "config.json"
         if f.is_file():
             rec = json.loads(f.read_text())
-            return rec.get("config_name") or rec.get("config", {}).get("name")
+            cfg = rec.get("config", {})
+            return rec.get("config_name") or (cfg if isinstance(cfg, str) else cfg.get("name"))
     return None
 
 

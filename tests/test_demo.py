@@ -65,6 +65,28 @@ def test_save_load_round_trip_is_exact(tmp_path):
     assert not list(tmp_path.glob("*.tmp"))
 
 
+def test_shipped_model_loads_under_a_config_that_runs_less(tmp_path):
+    """A shipped model trained with the motion head loads under ``prediction=False`` (as a training checkpoint
+    does): its motion-head arrays are left out, every other array is read exactly; the strict reader refuses."""
+    import jax
+
+    from pfjax.errors import DatasetError
+    from pfjax.models.export import load_model_dir, save_model
+    from pfjax.models.load import load_model
+
+    params = _tiny_params(seed=4)
+    assert "motion_head" in params
+    save_model(params, "tiny", tmp_path, {})
+    model = load_model(tmp_path, ":prediction=False")
+    assert model.cfg.model.prediction is False
+    assert "motion_head" not in model.params and model.params.keys() == params.keys() - {"motion_head"}
+    kept = {k: v for k, v in params.items() if k != "motion_head"}
+    for (ka, x), (kb, y) in zip(jax.tree_util.tree_leaves_with_path(kept), jax.tree_util.tree_leaves_with_path(model.params)):
+        assert ka == kb and np.array_equal(np.asarray(x), y)
+    with pytest.raises(DatasetError, match=r"unexpected parameter \['motion_head'\]"):
+        load_model_dir(tmp_path, _abstract("tiny:prediction=False"))
+
+
 def _bad_model(tmp_path, how):
     from pfjax.models.export import save_model
 

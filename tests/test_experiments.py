@@ -129,6 +129,20 @@ def test_record_threshold_tunes_on_one_split_and_reports_another(tiny_world, tmp
     assert rows[0]["num_boxes"] >= rows[1]["num_boxes"]     # a lower threshold births at least as many
 
 
+def test_recorded_name_reads_a_training_run_and_a_shipped_model(tmp_path):
+    """A run's config.json has config_name (or a config dict); a shipped model's has its config as a string
+    (experiments/forecasting.py on experiments/models/centre_f3 failed on it)."""
+    run, shipped = tmp_path / "run", tmp_path / "model"
+    (run / "checkpoints" / "5").mkdir(parents=True)
+    shipped.mkdir()
+    (run / "config.json").write_text(json.dumps({"config_name": "tiny_f3:max_age=3", "config": {"name": "tiny_f3"}}))
+    (shipped / "config.json").write_text(json.dumps({"config": "centre_f3:key_stride=32", "format": "pfjax-model-1"}))
+    assert common.recorded_name(run / "checkpoints" / "5") == "tiny_f3:max_age=3"
+    assert common.recorded_name(shipped) == "centre_f3:key_stride=32"
+    (run / "config.json").write_text(json.dumps({"config": {"name": "tiny_f3"}}))
+    assert common.recorded_name(run) == "tiny_f3"
+
+
 def test_config_string_adds_overrides_to_a_name_with_or_without_its_own():
     assert common.config_string("f3", dict(max_age=3)) == "f3:max_age=3"
     assert common.config_string("f3:prediction=False", dict(total_steps=5)) == "f3:prediction=False,total_steps=5"

@@ -116,16 +116,22 @@ def read_params_tree(path) -> dict:
                            file=str(f)) from None
 
 
-def load_model_dir(path, abstract_params):
+def load_model_dir(path, abstract_params, *, extra_ok=False):
     """``path/params.msgpack`` -> NumPy params pytree with the structure of ``abstract_params``
     (e.g. ``jax.eval_shape`` of ``models.init``). A missing, unexpected or differently shaped
-    parameter raises a one-line DatasetError naming the file and the parameter."""
+    parameter raises a one-line DatasetError naming the file and the parameter; with ``extra_ok``
+    arrays only the file has are left out (a module the config switches off, e.g. the motion head
+    under ``prediction=False``)."""
     import jax
     from flax import serialization
+    from flax.traverse_util import flatten_dict, unflatten_dict
 
     f = Path(path) / PARAMS_FILE
     raw = read_params_tree(path)
     want_tree = serialization.to_state_dict(abstract_params)
+    if extra_ok:
+        wanted = flatten_dict(want_tree).keys()
+        raw = unflatten_dict({k: v for k, v in flatten_dict(raw).items() if k in wanted})
     want, got = param_shapes(want_tree), param_shapes(raw)
     what = tree_mismatch(want, got)
     if what:

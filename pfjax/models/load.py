@@ -117,13 +117,14 @@ def load_shipped(path, config=None) -> Model:
     path = Path(path)
     info = read_model_info(path)
     cfg = resolve_config(config, info["config"], path / "config.json")
-    return Model(cfg, load_model_dir(path, abstract_params(cfg)), f"shipped model {path} (config {cfg.name})", info)
+    return Model(cfg, load_model_dir(path, abstract_params(cfg), extra_ok=True), f"shipped model {path} (config {cfg.name})",
+                 info)
 
 
 def load_model(checkpoint=None, config=None, *, init: str | None = None, seed: int = 0) -> Model:
     """The model to track with; see the module docstring. ``init="random"``: random parameters of
-    ``config`` (default cpu_default). A training checkpoint may hold more than ``config`` needs (e.g. a
-    motion head that ``prediction=False`` does not run): those arrays are left out. Raises NoModelError
+    ``config`` (default cpu_default). A training checkpoint or shipped model may hold more than ``config``
+    needs (e.g. a motion head that ``prediction=False`` does not run): those arrays are left out. Raises NoModelError
     when nothing is shipped and nothing named, DatasetError for a missing / incompatible checkpoint."""
     from pfjax.models.export import is_model_dir
 
