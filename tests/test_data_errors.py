@@ -166,6 +166,37 @@ def test_filename_escapes_dataroot(ds, capsys, bad):
     assert "escapes DATAROOT" in msg
 
 
+@pytest.mark.parametrize("name, field, bad", [
+    ("scene", "token", "../../../../escaped"), ("sample", "token", "a/b"), ("sample_data", "token", "a\\b"),
+    ("scene", "name", "scene-0061/.."), ("scene", "token", ".."),
+])
+def test_token_unsafe_in_a_file_name(ds, capsys, tmp_path, name, field, bad):
+    """A token or scene name becomes part of file names (the image cache's, the videos'): one with a
+    separator or '..' is refused by the loader and by `pfjax data check` (exit 2), and nothing is written."""
+    recs = table(ds, name)
+    i = len(recs) - 1
+    token = recs[i]["token"] if field == "name" else f"#{i}"
+    recs[i][field] = bad
+    write(ds, name, recs)
+    msg = expect(ds, f"{VERSION}/{name}.json", token, field, bad, capsys=capsys)
+    assert "unsafe in a file name" in msg
+    with pytest.raises(DatasetError):
+        load(ds, cache=tmp_path / "cache")
+    assert not (tmp_path / "cache").exists() and not list(tmp_path.parent.glob("escaped*"))
+    from pfjax.eval.gt import Tables as EvalTables
+    with pytest.raises(DatasetError, match="unsafe in a file name"):   # (pfjax eval's own reader of the tables)
+        EvalTables(ds, VERSION)
+
+
+def test_image_cache_names_stay_in_its_folder(tmp_path):
+    from pfjax.data.cache import ImageCache
+
+    cache = ImageCache(tmp_path / "cache")
+    assert cache.path("3e8750f331d7499e9b5123e9eb70f2e2", "c", "s").parent == tmp_path / "cache"
+    with pytest.raises(DatasetError, match="unsafe in a file name"):
+        cache.path("../../x", "c", "s")
+
+
 @pytest.mark.parametrize("split", ["test", "nonsense"])
 def test_split_without_scenes(ds, capsys, split):
     msg = expect(ds, "splits.json" if split == "nonsense" else "nuscenes_splits.json", None, "split", split,

@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from pfjax.data.validate import name_in_paths
+
 CACHE_FORMAT = 1  # bump when the preprocessing code changes what it writes
 
 
@@ -47,6 +49,9 @@ class ImageCache:
         self.dir = Path(cache_dir).expanduser()
 
     def path(self, scene_token: str, cfg_key: str, src_key: str) -> Path:
+        """The entry's file, always directly in the cache folder (the token is checked: the tables'
+        reader refuses unsafe tokens first, this keeps any other caller inside too)."""
+        name_in_paths(scene_token, "scene.json", scene_token, "token")
         return self.dir / f"{scene_token}-{cfg_key}-{src_key}.npy"
 
     def load(self, path: Path, mmap: bool):

@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from pfjax.data import validate as V
 from pfjax.errors import DatasetError
 
 # The tables the loader reads; a dataset without one of them is unusable.
@@ -115,6 +116,7 @@ class Tables:
                 raise DatasetError("record without a token", file=str(path), token=f"#{i}", field="token",
                                    value=rec.get("token") if isinstance(rec, dict) else rec)
             tok = rec["token"]
+            V.record_names(rec, name, str(path), i)
             if tok in out:
                 raise DatasetError("duplicate token", file=str(path), token=tok, field="token", value=tok)
             for fld in fields:

@@ -79,6 +79,22 @@ def safe_path(root: Path, filename, file: str, token: str, field: str = "filenam
     return Path(root) / p
 
 
+def name_in_paths(value: str, file: str, token, field: str) -> str:
+    """A token or name that may become part of a file name (the image cache's, a video's): no path separator,
+    no '..', no control character. nuScenes tokens are 32 hex digits and its scene names ``scene-0001``."""
+    if "/" in value or "\\" in value or ".." in value or any(ord(c) < 32 for c in value):
+        raise DatasetError("token or name unsafe in a file name ('/', '\\', '..' or a control character)",
+                           file=file, token=token, field=field, value=value)
+    return value
+
+
+def record_names(rec: dict, table: str, file: str, index: int) -> None:
+    """A record's token, and a scene's name, checked by ``name_in_paths`` (the token named by its index)."""
+    name_in_paths(str(rec.get("token", "")), file, f"#{index}", "token")
+    if table == "scene":
+        name_in_paths(str(rec.get("name", "")), file, rec.get("token"), "name")
+
+
 def integer(rec: dict, field: str, file: str, default=None) -> int:
     v = rec.get(field, default)
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):

@@ -23,6 +23,7 @@ import numpy as np
 from pfjax.classes import category_to_detection_name
 from pfjax.data.splits import split_source
 from pfjax.data.tables import version_dir
+from pfjax.data.validate import record_names
 from pfjax.errors import DatasetError
 
 TRACKING_NAMES = ("bicycle", "bus", "car", "motorcycle", "pedestrian", "trailer", "truck")  # devkit order (sorted)
@@ -67,9 +68,12 @@ class Tables:
             path = root / f"{name}.json"
             try:
                 with open(path) as f:
-                    return json.load(f)
+                    recs = json.load(f)
             except (OSError, json.JSONDecodeError) as e:
                 raise DatasetError(f"cannot read table: {e}", file=str(path)) from None
+            for i, r in enumerate(recs):   # (as pfjax.data's reader: tokens and scene names become file names)
+                record_names(r, name, str(path), i)
+            return recs
 
         self.scene = load("scene")
         self.sample = load("sample")

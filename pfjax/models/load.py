@@ -20,6 +20,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import warnings
 from pathlib import Path
 
 import jax
@@ -153,14 +154,26 @@ def load_model(checkpoint=None, config=None, *, init: str | None = None, seed: i
 
 
 def params_dir(path: Path) -> Path:
-    """A workdir, a checkpoints directory or one step directory -> its ``params`` item."""
+    """A workdir, a checkpoints directory or one step directory -> its ``params`` item. From a workdir the
+    newest step whose files match their checksums (pfjax.integrity) is taken, a warning naming each
+    newer corrupt one; a corrupt step named itself raises CheckpointError."""
+    from pfjax.integrity import CheckpointError, corruption
+
     path = Path(path)
     for root in (path / "checkpoints", path):
         if root.is_dir():
-            steps = sorted(int(p.name) for p in root.iterdir() if p.is_dir() and p.name.isdigit())
+            steps = sorted((int(p.name) for p in root.iterdir() if p.is_dir() and p.name.isdigit()), reverse=True)
+            for step in steps:
+                reason = corruption(root / str(step))
+                if reason is None:
+                    return root / str(step) / "params"
+                warnings.warn(f"checkpoint {root / str(step)} is corrupt ({reason}); skipped")
             if steps:
-                return root / str(steps[-1]) / "params"
+                raise CheckpointError("no intact checkpoint (every step is corrupt)", file=str(root))
     if (path / "params").is_dir():
+        reason = corruption(path)
+        if reason is not None:
+            raise CheckpointError(f"checkpoint corrupt ({reason})", file=str(path))
         return path / "params"
     raise DatasetError("no checkpoint found", file=str(path))
 
@@ -185,7 +198,14 @@ def _stored_params(path):
               jax.tree_util.tree_leaves_with_path(meta)}
     # read as host NumPy whatever process count / devices wrote it (each process reads it all)
     target = jax.tree.map(lambda v: np.zeros(v.shape, v.dtype), meta)
-    return shapes, lambda: ocp.StandardCheckpointer().restore(pdir, target), pdir
+
+    def read():
+        try:
+            return ocp.StandardCheckpointer().restore(pdir, target)
+        except Exception as e:  # noqa: BLE001 - the tree matched its metadata: its files are damaged
+            from pfjax.integrity import CheckpointError, cause
+            raise CheckpointError(f"checkpoint corrupt (arrays unreadable: {cause(e)})", file=str(pdir)) from None
+    return shapes, read, pdir
 
 
 def load_params(path, abstract, *, fill=None, log=None, extra_ok=False):

@@ -24,6 +24,7 @@ process and device count.
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import threading
 import time
@@ -34,6 +35,7 @@ import numpy as np
 import orbax.checkpoint as ocp
 
 from pfjax.errors import DatasetError
+from pfjax import integrity as I
 
 
 def _state_items(state, packed: bool = True):
@@ -86,60 +88,170 @@ class Checkpoints:
     def __init__(self, directory, *, keep: int = 3, asynchronous: bool = True):
         self.directory = Path(directory).absolute()
         self.asynchronous = asynchronous and jax.process_count() == 1   # host copies are whole arrays: one process
-        self.manager = ocp.CheckpointManager(
-            self.directory, item_names=("params", "train", "meta"),
-            options=ocp.CheckpointManagerOptions(max_to_keep=keep, create=True,
-                                                 enable_async_checkpointing=self.asynchronous,
-                                                 cleanup_tmp_directories=True))
-        # orbax cleans old temporaries in a background thread that close() does not join; a run
-        # that exits at once (a bad --init) then races interpreter shutdown and prints a traceback.
-        # Wait for it here (private in orbax 0.11; absent elsewhere: nothing to wait for).
-        getattr(self.manager, "_maybe_await_cleanup_tmp_directory", lambda: None)()
+        self.log = I.QuietOrbaxLog(self.directory.parent / I.LOG_FILE).install()
+        self._pending = None   # the step whose save was started and whose checksums are not yet written
+        self._failed = False
+        try:
+            self.manager = ocp.CheckpointManager(
+                self.directory, item_names=("params", "train", "meta"),
+                options=ocp.CheckpointManagerOptions(max_to_keep=keep, create=True,
+                                                     enable_async_checkpointing=self.asynchronous,
+                                                     cleanup_tmp_directories=True))
+            # orbax cleans old temporaries in a background thread that close() does not join; a run
+            # that exits at once (a bad --init) then races interpreter shutdown and prints a traceback.
+            # Wait for it here (private in orbax 0.11; absent elsewhere: nothing to wait for).
+            getattr(self.manager, "_maybe_await_cleanup_tmp_directory", lambda: None)()
+        except Exception as e:  # noqa: BLE001 - orbax raises many types for a directory it cannot use
+            self.log.remove()
+            raise I.CheckpointError(f"cannot use the checkpoint directory: {I.cause(e)}",
+                                    file=str(self.directory)) from None
 
     def latest_step(self):
         return self.manager.latest_step()
 
+    # ---------------------------------------------------------------- saving
     def save(self, state, meta: dict, *, wait: bool = False) -> int:
-        """Save ``state`` as its step; returns the step. Asynchronous unless ``wait`` (then complete on return)."""
+        """Save ``state`` as its step; returns the step. Asynchronous unless ``wait`` (then complete, its
+        checksums written, on return). A failed write raises CheckpointError (see ``_fail``)."""
         step = int(jax.device_get(state.step))
+        self._finish_pending()   # (orbax would wait for the previous save anyway)
         if step in set(self.manager.all_steps()):
-            if wait:
-                self.manager.wait_until_finished()
             return step
         kill = os.environ.get("PFJAX_TEST_SIGKILL_IN_SAVE") == str(step)
         items = _state_items(state)
         if self.asynchronous:   # a copy the next (donating) step cannot overwrite while orbax writes it
             items = jax.tree.map(lambda x: np.array(x, copy=True), jax.device_get(items))
         if kill:
-            self.manager.wait_until_finished()   # (the test's kill lands in this save, not in an earlier one)
             _kill_when_temporary_appears(self.directory)
-        self.manager.save(step, args=ocp.args.Composite(
-            params=ocp.args.StandardSave(items["params"]), train=ocp.args.StandardSave(items["train"]),
-            meta=ocp.args.JsonSave(dict(meta, step=step))), force=True)
+        self._pending = step
+        try:
+            self.manager.save(step, args=ocp.args.Composite(
+                params=ocp.args.StandardSave(items["params"]), train=ocp.args.StandardSave(items["train"]),
+                meta=ocp.args.JsonSave(dict(meta, step=step))), force=True)
+        except Exception as e:  # noqa: BLE001 - orbax / tensorstore raise many types for one I/O failure
+            self._fail(step, e)
         if wait or not self.asynchronous:
-            self.manager.wait_until_finished()
+            self._finish_pending()
         return step
 
-    def restore(self, abstract_state, step=None):
-        """-> TrainState with the structure/shardings of ``abstract_state`` (from eval_shape)."""
-        step = self.latest_step() if step is None else step
-        error = None
-        for packed in (True, False):   # (False: a checkpoint written before packing)
-            items = _state_items(abstract_state, packed)
+    def poll(self) -> None:
+        """Between steps: a background save that failed raises its CheckpointError now (not at the next
+        save); one that completed gets its checksums."""
+        if self._pending is not None and not self.manager.is_saving_in_progress():
+            self._finish_pending()
+
+    def _finish_pending(self) -> None:
+        if self._pending is None or self._failed:
+            return
+        step = self._pending
+        try:
+            self.manager.wait_until_finished()
+            if jax.process_index() == 0:
+                I.write_checksums(self.directory / str(step))
+        except Exception as e:  # noqa: BLE001
+            self._fail(step, e)
+        self._pending = None
+
+    def _fail(self, step: int, error: BaseException):
+        """One line for a save that could not be written: the step, the directory, the OS's words and the
+        free space; the partial temporary removed (orbax's tracebacks are in WORKDIR/checkpoint.log)."""
+        self._failed = True
+        try:
+            self.manager.wait_until_finished()
+        except Exception:  # noqa: BLE001 - the same failure, already in hand
+            pass
+        for tmp in self.directory.glob("*.orbax-checkpoint-tmp*"):
+            shutil.rmtree(tmp, ignore_errors=True)
+        self.log.retry()
+        kept = sorted(s for s in self.manager.all_steps() if s != step)
+        raise I.CheckpointError(
+            f"saving checkpoint {step} to {self.directory} failed: {I.cause(error)}; its partial files were removed "
+            f"({I.free_space(self.directory)} now); "
+            + (f"checkpoints {', '.join(map(str, kept))} are intact (a rerun resumes from step {kept[-1]})"
+               if kept else "no earlier checkpoint") + f"; orbax's log: {self.log.path}") from None
+
+    # ---------------------------------------------------------------- restoring
+    def restore(self, abstract_state, *, warn=print):
+        """-> (TrainState with the structure/shardings of ``abstract_state``, its step) from the newest
+        intact checkpoint, or (None, None) when there is none. Every kept step's checksums are checked; a
+        corrupt step (checksum, missing file, unreadable array) is moved to WORKDIR/corrupt_checkpoints/
+        with a ``warn``ing. Raises DatasetError when the checkpoint is of another model / optimiser config,
+        CheckpointError when no kept step is intact."""
+        steps = sorted(self.manager.all_steps(), reverse=True)
+        state, corrupt = None, []
+        for step in steps:
+            reason = I.corruption(self.directory / str(step))
+            if reason is None and state is None:
+                try:
+                    state = self._read(step, abstract_state)
+                    found = step
+                except _Unreadable as e:
+                    reason = str(e)
+            if reason is not None:
+                corrupt.append((step, reason))
+        if not steps:
+            return None, None
+        listed = "; ".join(f"checkpoint {s} is corrupt ({r})" for s, r in corrupt)
+        if state is None:
+            raise I.CheckpointError(f"no intact checkpoint: {listed}; move them away or use a fresh --workdir",
+                                    file=str(self.directory))
+        for step, reason in corrupt:
+            dest = I.move_aside(self.directory / str(step))
+            warn(f"warning: checkpoint {step} is corrupt ({reason}); moved to {dest}"
+                 + (f"; resuming from step {found}" if step > found else ""))
+        if corrupt:
+            self.manager.reload()
+        return state, found
+
+    def _read(self, step: int, abstract_state):
+        """One step -> TrainState. A tree of other shapes: DatasetError (config mismatch); a tree that matches
+        but whose arrays cannot be read: _Unreadable."""
+        stored = {}
+        for item in ("params", "train"):
             try:
-                out = self.manager.restore(step, args=ocp.args.Composite(
-                    params=ocp.args.StandardRestore(items["params"]), train=ocp.args.StandardRestore(items["train"])))
-                break
-            except ValueError as e:  # structure / shape mismatch: another model or optimiser config
-                error = error or e
-        else:
-            first = str(error).split(".")[0][:200]
-            raise DatasetError(f"checkpoint {step} does not match this config's model/optimiser ({first}); "
-                               f"use a fresh --workdir", file=str(self.directory)) from None
+                stored[item] = _shapes(ocp.StandardCheckpointer().metadata(self.directory / str(step) / item))
+            except Exception as e:  # noqa: BLE001
+                raise _Unreadable(f"{item} metadata unreadable: {I.cause(e)}") from None
+            if "" in stored[item] or not stored[item]:   # (orbax returns None for metadata it cannot parse)
+                raise _Unreadable(f"{item} metadata unreadable")
+        packed = _shapes(_state_items(abstract_state, True)["train"]) == stored["train"]
+        items = _state_items(abstract_state, packed)   # (not packed: a checkpoint written before packing)
+        for item in ("params", "train"):
+            if _shapes(items[item]) != stored[item]:
+                want, got = _shapes(items[item]), stored[item]
+                what = next((f"{k}: {got.get(k, 'absent')} stored, {want.get(k, 'absent')} here"
+                             for k in sorted(want.keys() | got.keys()) if want.get(k) != got.get(k)))
+                raise DatasetError(f"checkpoint {step} does not match this config's model/optimiser ({item} "
+                                   f"{what}); use a fresh --workdir", file=str(self.directory))
+        try:
+            out = self.manager.restore(step, args=ocp.args.Composite(
+                params=ocp.args.StandardRestore(items["params"]), train=ocp.args.StandardRestore(items["train"])))
+        except Exception as e:  # noqa: BLE001 - a matching tree that cannot be read: damaged files
+            raise _Unreadable(f"arrays unreadable: {I.cause(e)}") from None
         t = out["train"]
         opt = _unpack(t["opt_state"], abstract_state.opt_state) if packed else t["opt_state"]
         return abstract_state.replace(params=out["params"], step=t["step"], opt_state=opt, rng=t["rng"])
 
     def close(self):
-        self.manager.wait_until_finished()
-        self.manager.close()
+        try:
+            if not self._failed:
+                self._finish_pending()
+        finally:
+            try:
+                self.manager.close()
+            except Exception:  # noqa: BLE001 - a failed save was already reported
+                if not self._failed:
+                    raise
+            finally:
+                self.log.remove()
+
+
+class _Unreadable(Exception):
+    """A checkpoint whose tree matches but whose files cannot be read."""
+
+
+def _shapes(tree) -> dict:
+    """{key path: shape} of a tree of arrays, ShapeDtypeStructs or orbax metadata."""
+    tree = getattr(getattr(tree, "item_metadata", tree), "tree", tree)
+    return {jax.tree_util.keystr(k): tuple(getattr(v, "shape", ()) or ())
+            for k, v in jax.tree_util.tree_leaves_with_path(tree)}

@@ -150,9 +150,8 @@ def train(cfg, *, workdir, dataroot=None, version=None, steps=None, init=None, s
                             jax.eval_shape(lambda r: S.init_train_state(cfg, r, tx), rng))
     ckpts = checkpoint.Checkpoints(workdir / "checkpoints", keep=t.keep_checkpoints)
     meta = dict(config_name=config_name or cfg.name)
-    start = ckpts.latest_step()
+    state, start = ckpts.restore(abstract, warn=lambda msg: say(f"pfjax train: {msg}"))
     if start is not None:
-        state = ckpts.restore(abstract)
         say(f"pfjax train: resuming from step {start}")
     else:
         say("pfjax train: initialising the model" + (f" from {init}" if init else ""))
@@ -243,6 +242,8 @@ def train(cfg, *, workdir, dataroot=None, version=None, steps=None, init=None, s
                 if step % t.checkpoint_every == 0:
                     ckpts.save(state, meta)
                     tick = time.perf_counter()
+                else:
+                    ckpts.poll()   # (a background save that failed stops the run now)
         if code == 0:
             saved = ckpts.save(state, meta, wait=True)
             what = "interrupted; saved" if interrupted else "finished; saved"
