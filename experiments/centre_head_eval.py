@@ -20,7 +20,7 @@
 
 Writes OUT/image_head_detection.json (the submission; not with ``--frames``, which leaves keyframes
 unscored) and OUT/centre_head_eval.json (every number).
-Results: BENCHMARKS.md "Time to track".
+Results: BENCHMARKS.md "Depth first"; every probe's rows: docs/RESEARCH_LOG.md, "Moved from BENCHMARKS.md".
 """
 from __future__ import annotations
 

@@ -16,7 +16,7 @@ for missed), and score quartiles per kind (a kind scored like the hits costs AP)
     pfjax track --checkpoint RUN/f1 --dataroot W --split val --task detection --out det.json
     python experiments/false_positives.py --results det.json --dataroot W --split val [--min-score 0.05] [--json]
 
-Results: BENCHMARKS.md "Depth first".
+Results: docs/RESEARCH_LOG.md, "Moved from BENCHMARKS.md" (Depth first, "Circle NMS of the detector's output").
 """
 from __future__ import annotations
 

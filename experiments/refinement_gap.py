@@ -11,7 +11,7 @@ proposals and the share within 2 m of a GT box.
     python experiments/refinement_gap.py --checkpoint experiments/models/centre_f1 --dataroot worlds/easy_4243 \\
         --frames 20
 
-Results: BENCHMARKS.md "Depth first" (legs).
+Results: docs/RESEARCH_LOG.md, "Moved from BENCHMARKS.md" (Depth first, "Where the decoder's boxes land").
 """
 from __future__ import annotations
 

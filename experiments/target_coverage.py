@@ -13,7 +13,7 @@ camera, for every (stride, owners) asked, at the config's image size and cameras
 all 8 corners in front, the front-most box's token) on the same boxes.
 
 Also printed: the share whose centre projects into no camera (not counted above).
-Results: BENCHMARKS.md "Time to track".
+Results: BENCHMARKS.md "Depth first" (the coverage table: docs/RESEARCH_LOG.md, "Moved from BENCHMARKS.md").
 """
 from __future__ import annotations
 
