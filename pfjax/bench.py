@@ -1,6 +1,7 @@
 """Measure tracker throughput, compile time, memory and FLOPs (BENCHMARKS.md "Tracker throughput").
 
     pfjax bench [--quick] [--json] [--config cpu_default] [--paper]
+    pfjax bench --memory [--json] [--config NAME]     # the training step's memory per device (pfjax.train.memory)
 
 For the config (default cpu_default, 6 cameras) on synthetic frames with random weights:
 frames/s of the jitted ``lax.scan`` and of the per-frame Python loop (same run), compile
@@ -37,6 +38,10 @@ def add_arguments(p):
     p.add_argument("--config", default="cpu_default",
                    help="config to measure, NAME or NAME:field=value (default cpu_default)")
     p.add_argument("--paper", action="store_true", help="also paper_s/paper_f params and FLOPs/frame")
+    p.add_argument("--memory", action="store_true",
+                   help="instead: the compiled training step's memory per device for one clip, fp32 / bf16 x remat "
+                        "off / on (XLA's analysis, nothing runs); --config names one config, default the paper's "
+                        "stages and the shipped model's")
     p.add_argument("--reps", type=int, default=None,
                    help="timed repetitions per measurement, the best kept (default 3; 1 with --quick)")
     p.add_argument("--rss-child", type=int, default=None, help=argparse_suppress())
@@ -182,6 +187,8 @@ def run(args) -> int:
     if args.rss_child is not None:
         print(_peak_rss_child(args.config, args.rss_child, args.reps or 40))
         return 0
+    if args.memory:
+        return _memory(args)
 
     import platform
 
@@ -319,6 +326,22 @@ def run(args) -> int:
     else:
         for k, v in res.items():
             print(f"{k}: {v}")
+    return 0
+
+
+def _memory(args) -> int:
+    import jax
+
+    from pfjax.train import memory
+
+    configs = memory.MEMORY_CONFIGS if args.config == "cpu_default" else ((args.config, args.config),)
+    if not args.json:
+        print(f"pfjax bench --memory: {len(configs) * len(memory.MEMORY_VARIANTS)} compiled steps, one clip per "
+              f"device, XLA {jax.default_backend()} analysis; a row as each is compiled", file=sys.stderr, flush=True)
+        print(memory.TABLE_HEADER, flush=True)
+    rows = memory.report(configs, log=(lambda _: None) if args.json else (lambda r: print(r, flush=True)))
+    if args.json:
+        print(json.dumps(rows))
     return 0
 
 

@@ -21,6 +21,23 @@ if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
 import pytest  # noqa: E402
 
 
+# The files with the longest tests (minutes of training in subprocesses), started first so that under
+# ``--dist loadfile`` none of them is left to run alone at the end.
+LONGEST_FIRST = ("test_train_multiprocess.py", "test_train_loop.py", "test_centre_head.py", "test_train_pftrack.py",
+                 "test_precision_remat.py", "test_eval_agreement.py", "test_interrupt.py")
+
+
+def pytest_collection_modifyitems(config, items):
+    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))   # (stable: the rest keep their order)
+
+
+def pytest_xdist_auto_num_workers(config):
+    """``-n auto`` (pyproject.toml's addopts): a worker per core, at most 4 (each holds a JAX runtime of 1-3 GB).
+    The workers share this run's compilation cache (its folder is set above, before they start)."""
+    return max(1, min(4, os.cpu_count() or 1))
+
+
 @pytest.fixture(scope="session")
 def tiny_world(tmp_path_factory):
     """A small synthetic world: 2 train + 2 val scenes x 10 keyframes at 200x112 (~10 s on CPU).

@@ -278,8 +278,8 @@ def _train(root, workdir, steps):
 @pytest.mark.slow
 def test_cli_full_disk_then_corrupt_newest_then_resume(tiny_world, small_disk):
     """`pfjax train` on a 3 MiB disk: two checkpoints fit, the third's save fails mid-run (asynchronous, so
-    the run must notice between steps); exit 2, one line, no traceback; with space the rerun resumes from
-    step 20; a truncated file in step 20 then makes it resume from step 10 with a warning."""
+    the run must notice between steps); exit 2, one line, no traceback; with space, and a truncated file in
+    step 20, the rerun resumes from step 10 with a warning that names it."""
     root, _ = tiny_world
     disk = small_disk("3m")
     work = disk / "run"
@@ -294,12 +294,10 @@ def test_cli_full_disk_then_corrupt_newest_then_resume(tiny_world, small_disk):
     assert sorted(p.name for p in (work / "checkpoints").iterdir()) == ["10", "20"]
     assert all(I.corruption(work / "checkpoints" / s) is None and I.has_checksums(work / "checkpoints" / s)
                for s in ("10", "20"))
-    small_disk("64m", remount=True)
-    p = _train(root, work, 20)   # (already at step 20: restores, nothing to train)
-    assert p.returncode == 0 and "pfjax train: resuming from step 20" in p.stdout + p.stderr, p.stderr[-3000:]
+    small_disk("64m", remount=True)   # (that step 20 then restores bit for bit: the in-process full-disk test)
     f = data_file(work / "checkpoints" / "20")
     f.write_bytes(f.read_bytes()[: f.stat().st_size // 2])
-    p = _train(root, work, 10)
+    p = _train(root, work, 10)   # (resumed at step 10: nothing to train, no compile)
     out = p.stdout + p.stderr
     assert p.returncode == 0 and "Traceback" not in out, out[-3000:]
     assert "pfjax train: warning: checkpoint 20 is corrupt (params/" in out and "resuming from step 10" in out, out

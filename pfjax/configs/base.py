@@ -15,6 +15,11 @@ import dataclasses
 
 from pfjax.classes import PC_RANGE, POSITION_RANGE, TRACKING_LABELS
 
+# model.remat's parts and the jax.checkpoint_policies (those taking no argument) model.remat_policy may name
+# (pfjax.models.precision).
+REMAT_PARTS = ("backbone", "decoder", "reasoning", "frames")
+REMAT_POLICIES = ("nothing_saveable", "dots_saveable", "dots_with_no_batch_dims_saveable", "everything_saveable")
+
 
 class _Replace:
     def replace(self, **kw):
@@ -136,6 +141,11 @@ class ModelConfig(_Replace):
     # embedding from that frame's cameras expressed in this frame's LiDAR coordinates, plus a learned embedding that
     # marks them; a scene's or clip's first frame sees its own tokens there (docs/METHOD.md §9.8).
     prev_frame_keys: bool = False
+    # pfjax option (issue 48; pfjax.models.precision): jax.checkpoint around the named parts, any of "backbone"
+    # (each backbone block), "decoder" (each decoder layer), "reasoning" (the past / future reasoning blocks),
+    # "frames" (the training clip's scan body); () = off. remat_policy: a jax.checkpoint_policies name.
+    remat: tuple = ()
+    remat_policy: str = "nothing_saveable"
     backbone: BackboneConfig = BackboneConfig()
 
     @property
@@ -169,6 +179,10 @@ class ModelConfig(_Replace):
                              "num_proposals > 0 (tracks move onto proposals)")
         if self.key_stride not in (16, 32):
             raise ValueError(f"config field key_stride={self.key_stride!r}: use 16 or 32")
+        if isinstance(self.remat, str) or not set(self.remat) <= set(REMAT_PARTS):
+            raise ValueError(f"config field remat={self.remat!r}: give a tuple of {REMAT_PARTS} (or ())")
+        if self.remat_policy not in REMAT_POLICIES:
+            raise ValueError(f"config field remat_policy={self.remat_policy!r}: use one of {REMAT_POLICIES}")
         if self.stride != 16:   # every backbone here ends at C4 / stride 16; another value would misplace the PE grid
             raise ValueError(f"config field stride={self.stride!r}: the backbones output stride-16 maps only")
 
@@ -270,6 +284,13 @@ class TrainConfig(_Replace):
     checkpoint_every: int = 100
     keep_checkpoints: int = 3
     log_every: int = 1
+    # pfjax option (issue 48; pfjax.models.precision): "float32" | "bfloat16" (parameters and optimiser state
+    # float32, the backbone / neck / attention / FFNs computed in bfloat16); tracking reads it too.
+    precision: str = "float32"
+
+    def __post_init__(self):
+        if self.precision not in ("float32", "bfloat16"):
+            raise ValueError(f"config field precision={self.precision!r}: use 'float32' or 'bfloat16'")
 
 
 @dataclasses.dataclass(frozen=True)

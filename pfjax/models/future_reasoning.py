@@ -12,6 +12,8 @@ LayerNorm after the decoder layers, the shared time embedding of past reasoning,
 """
 from __future__ import annotations
 
+from typing import Any
+
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
@@ -29,6 +31,7 @@ class MotionHead(nn.Module):
     fut_len: int
     layout: str = "pfjax"
     eps: float = 1e-6                  # LayerNorm epsilon (model.layer_norm_eps)
+    dtype: Any = None                  # compute dtype of the decoder layers (pfjax.models.precision); the MLP: float32
 
     @nn.compact
     def __call__(self, queue, queue_mask, train, t_pe=None):
@@ -37,7 +40,7 @@ class MotionHead(nn.Module):
         q, h, _ = queue.shape
         released = self.layout == "released"
         queue = jax.lax.stop_gradient(queue)
-        mem = queue if released else nn.Dense(self.embed_dim, name="in_proj")(queue)
+        mem = queue if released else nn.Dense(self.embed_dim, dtype=self.dtype, name="in_proj")(queue)
         if t_pe is None:
             t_pe = TimeEmbedding(self.embed_dim, name="time_pe")(
                 jnp.linspace(0.0, 1.0, h + self.fut_len))           # [H+F, C]
@@ -48,7 +51,7 @@ class MotionHead(nn.Module):
         cross_mask = jnp.broadcast_to(queue_mask[:, None, :], (q, self.fut_len, h))
         for i in range(self.num_layers):
             x = DecoderLayer(self.embed_dim, self.num_heads, self.ffn_dim, self.dropout, eps=self.eps,
-                             name=f"layer{i}")(x, pos, mem, mem_pos, self_mask, cross_mask, train)
+                             dtype=self.dtype, name=f"layer{i}")(x, pos, mem, mem_pos, self_mask, cross_mask, train)
         if released:
             x = nn.LayerNorm(epsilon=self.eps, name="final_norm")(x)
             for i in range(2):

@@ -8,6 +8,8 @@ and a final LayerNorm; cross-object cross-attends to its own input, the cross-fr
 """
 from __future__ import annotations
 
+from typing import Any
+
 import flax.linen as nn
 import jax.numpy as jnp
 
@@ -28,6 +30,7 @@ class CrossFrameAttention(nn.Module):
     num_layers: int
     layout: str = "pfjax"
     eps: float = 1e-6                  # LayerNorm epsilon (model.layer_norm_eps)
+    dtype: Any = None                  # compute dtype (pfjax.models.precision)
 
     @nn.compact
     def __call__(self, feat, queue, queue_mask, train, t_pe=None):
@@ -42,10 +45,10 @@ class CrossFrameAttention(nn.Module):
         self_mask = jnp.ones((x.shape[0], 1, 1), bool) if released else None
         for i in range(self.num_layers):
             x = DecoderLayer(self.embed_dim, self.num_heads, self.ffn_dim, self.dropout,
-                             self_attn=released, eps=self.eps, name=f"layer{i}")(
+                             self_attn=released, eps=self.eps, dtype=self.dtype, name=f"layer{i}")(
                 x, pos, queue, jnp.broadcast_to(t_pe, queue.shape), self_mask, mask, train)
         if released:
-            x = nn.LayerNorm(epsilon=self.eps, name="final_norm")(x)
+            x = nn.LayerNorm(epsilon=self.eps, dtype=self.dtype, name="final_norm")(x)
         return x[:, 0]
 
 
@@ -61,6 +64,7 @@ class CrossObjectAttention(nn.Module):
     num_layers: int
     layout: str = "pfjax"
     eps: float = 1e-6                  # LayerNorm epsilon (model.layer_norm_eps)
+    dtype: Any = None                  # compute dtype (pfjax.models.precision)
 
     @nn.compact
     def __call__(self, feat, pos, valid, train):
@@ -69,13 +73,13 @@ class CrossObjectAttention(nn.Module):
         if self.layout == "released":   # memory = the input features (and their PE), fixed over the layers
             for i in range(self.num_layers):
                 x = DecoderLayer(self.embed_dim, self.num_heads, self.ffn_dim, self.dropout, eps=self.eps,
-                                 name=f"layer{i}")(x, pos, feat, pos, mask, mask, train)
-            return nn.LayerNorm(epsilon=self.eps, name="final_norm")(x)
+                                 dtype=self.dtype, name=f"layer{i}")(x, pos, feat, pos, mask, mask, train)
+            return nn.LayerNorm(epsilon=self.eps, dtype=self.dtype, name="final_norm")(x)
         for i in range(self.num_layers):
             qk = x + pos
-            x = Attention(self.embed_dim, self.num_heads, self.dropout, self.eps, name=f"attn{i}")(
+            x = Attention(self.embed_dim, self.num_heads, self.dropout, self.eps, self.dtype, name=f"attn{i}")(
                 x, qk, qk, x, mask, train)
-            x = FFN(self.embed_dim, self.ffn_dim, self.dropout, self.eps, name=f"ffn{i}")(x, train)
+            x = FFN(self.embed_dim, self.ffn_dim, self.dropout, self.eps, self.dtype, name=f"ffn{i}")(x, train)
         return x
 
 

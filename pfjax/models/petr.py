@@ -11,6 +11,7 @@ token's (camera, row, column), normalised to (0, 1], 128 features per axis (C/2 
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import flax.linen as nn
 import jax.numpy as jnp
@@ -59,6 +60,7 @@ class PositionEmbedding3D(nn.Module):
     position_range: tuple
     stride: int
     pixel_offset: float = 0.5
+    dtype: Any = None                  # the MLP's compute dtype (the frustum points: float32)
 
     @nn.compact
     def __call__(self, lidar2img, h, w):
@@ -69,8 +71,8 @@ class PositionEmbedding3D(nn.Module):
         pts = inverse_sigmoid((pts - lo) / (hi - lo))
         n = pts.shape[0]
         x = pts.reshape(n, h, w, self.depth_bins * 3)
-        x = nn.relu(nn.Dense(4 * self.embed_dim, name="fc1")(x))
-        return nn.Dense(self.embed_dim, name="fc2")(x)
+        x = nn.relu(nn.Dense(4 * self.embed_dim, dtype=self.dtype, name="fc1")(x))
+        return nn.Dense(self.embed_dim, dtype=self.dtype, name="fc2")(x)
 
 
 def multiview_coords(n, h, w):
@@ -83,12 +85,13 @@ def multiview_coords(n, h, w):
 class MultiviewEmbedding(nn.Module):
     """adapt_pos3d(sine3d(camera, row, column)) -> [n, h, w, C] (``model.multiview_pe``)."""
     embed_dim: int
+    dtype: Any = None
 
     @nn.compact
     def __call__(self, n, h, w):
         x = sine_embed(multiview_coords(n, h, w), self.embed_dim // 2)
-        x = nn.relu(nn.Dense(4 * self.embed_dim, name="fc1")(x))
-        return nn.Dense(self.embed_dim, name="fc2")(x)
+        x = nn.relu(nn.Dense(4 * self.embed_dim, dtype=self.dtype, name="fc1")(x))
+        return nn.Dense(self.embed_dim, dtype=self.dtype, name="fc2")(x)
 
 
 class QueryPositionEmbedding(nn.Module):

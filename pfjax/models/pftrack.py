@@ -6,6 +6,7 @@ queries ; K track slots], past reasoning, future reasoning. One frame, pure func
 from __future__ import annotations
 
 import functools
+from typing import Any
 
 import flax.linen as nn
 import jax
@@ -21,6 +22,7 @@ from pfjax.models.heads import CENTRE, Aux2DHead, ClsHead, RegHead, box_ref, dec
 from pfjax.models.past_reasoning import CrossFrameAttention, CrossObjectAttention, TrackRefinement
 from pfjax.models.petr import MultiviewEmbedding, PositionEmbedding3D, QueryPositionEmbedding, TimeEmbedding
 from pfjax.models.point_sampling import PointSampling
+from pfjax.models.precision import compute_dtype, remat, to_float32
 from pfjax.models.relocalisation import relocalise
 
 
@@ -58,16 +60,18 @@ class FrameOutputs:
 
 class PFTrack(nn.Module):
     cfg: object  # ModelConfig
+    dtype: Any = None  # compute dtype (``train.precision``, pfjax.models.precision.compute_dtype); outputs float32
 
     def setup(self):
         c = self.cfg
-        C = c.embed_dim
-        self.backbone = make_backbone(c.backbone)
-        self.input_proj = nn.Dense(C)
+        C, dt = c.embed_dim, self.dtype
+        on = set(c.remat)
+        self.backbone = make_backbone(c.backbone, dtype=dt, remat="backbone" in on, policy=c.remat_policy)
+        self.input_proj = nn.Dense(C, dtype=dt)
         self.position_embedding = PositionEmbedding3D(C, c.depth_bins, c.depth_start, c.depth_max,
-                                                      tuple(c.position_range), c.key_stride, c.pe_pixel_offset)
+                                                      tuple(c.position_range), c.key_stride, c.pe_pixel_offset, dt)
         if c.multiview_pe:
-            self.multiview_embedding = MultiviewEmbedding(C)
+            self.multiview_embedding = MultiviewEmbedding(C, dt)
         if c.prev_frame_keys:
             self.prev_frame_embedding = self.param("prev_frame_embedding", nn.initializers.zeros, (C,))
         self.query_pe = QueryPositionEmbedding(C)
@@ -77,15 +81,18 @@ class PFTrack(nn.Module):
         released = c.reasoning_layers == "released"
         if released and (c.query_refinement and c.cross_frame or c.prediction):   # one time-PE MLP, past and future
             self.time_pe = TimeEmbedding(C)
-        self.decoder = PETRDecoder(C, c.num_heads, c.ffn_dim, c.dropout, c.num_decoder_layers, c.layer_norm_eps)
+        self.decoder = PETRDecoder(C, c.num_heads, c.ffn_dim, c.dropout, c.num_decoder_layers, c.layer_norm_eps,
+                                   dt, "decoder" in on, c.remat_policy)
+        # the past / future reasoning blocks, each under jax.checkpoint with model.remat "reasoning" (train static)
+        rr = "reasoning" in on
         self.cls_head = ClsHead(C, c.num_classes, c.layer_norm_eps)
         self.reg_head = RegHead(C, eps=c.layer_norm_eps, zero_init=c.zero_box_init)
         if c.query_refinement and c.cross_frame:
-            self.cross_frame_attention = CrossFrameAttention(C, c.num_heads, c.ffn_dim, c.dropout,
-                                                             c.num_cross_frame_layers, c.reasoning_layers, c.layer_norm_eps)
+            self.cross_frame_attention = remat(CrossFrameAttention, rr, c.remat_policy, (4,))(
+                C, c.num_heads, c.ffn_dim, c.dropout, c.num_cross_frame_layers, c.reasoning_layers, c.layer_norm_eps, dt)
         if c.query_refinement and c.cross_object:
-            self.cross_object_attention = CrossObjectAttention(C, c.num_heads, c.ffn_dim, c.dropout,
-                                                               c.num_cross_object_layers, c.reasoning_layers, c.layer_norm_eps)
+            self.cross_object_attention = remat(CrossObjectAttention, rr, c.remat_policy, (4,))(
+                C, c.num_heads, c.ffn_dim, c.dropout, c.num_cross_object_layers, c.reasoning_layers, c.layer_norm_eps, dt)
         if c.track_refinement:
             self.track_refinement = TrackRefinement(C, c.num_classes, tuple(c.pc_range), c.layer_norm_eps,
                                                     c.zero_box_init)
@@ -97,8 +104,9 @@ class PFTrack(nn.Module):
             self.point_sampling = PointSampling(C, c.stride, aux_stride=c.centre_stride if c.centre_head else 0)
         if c.prediction:
             md = c.motion_dim or C
-            self.motion_head = MotionHead(md, max(1, min(c.num_heads, md // 8)), c.motion_ffn_dim or c.ffn_dim,
-                                          c.dropout, c.num_motion_layers, c.fut_len, c.reasoning_layers, c.layer_norm_eps)
+            self.motion_head = remat(MotionHead, rr, c.remat_policy, (3,))(
+                md, max(1, min(c.num_heads, md // 8)), c.motion_ffn_dim or c.ffn_dim, c.dropout, c.num_motion_layers,
+                c.fut_len, c.reasoning_layers, c.layer_norm_eps, dt)
 
     def image_branch(self, images, lidar2img):
         """The image side alone: images uint8 [N, H, W, 3], lidar2img [N, 4, 4] -> the centre head's output
@@ -225,13 +233,14 @@ class PFTrack(nn.Module):
         else:  # "Velo Prop": constant velocity of the refined box
             step = r_boxes[:, 8:10] * c.frame_dt
             motion = jnp.broadcast_to(step[:, None], (M + K, c.fut_len, 2))
-        return dict(
+        out = dict(
             cls_logits=logits, boxes=boxes, refined_logits=r_logits, refined_boxes=r_boxes,
             motion=motion, decoded_features=decoded, features=f, query_ref=ref,
             refined_ref=jnp.clip(box_ref(r_boxes, pc), 0.0, 1.0), queue_feat=queue,
             queue_mask=queue_mask, valid=valid,
             image_logits=image_logits, centre_out=centre_out,
             dn_logits=dn_logits, dn_boxes=dn_boxes, keys=frame_keys)
+        return out if self.dtype is None else to_float32(out)   # losses, matching, tracker state: float32
 
 
 def dummy_track_inputs(cfg):
@@ -262,14 +271,16 @@ def init(rng, cfg):
 
 def image_branch(params, cfg, frame):
     """Backbone + centre head of one frame -> centre head output [N, h', w', A * 20 + 1] (no decoder)."""
-    return PFTrack(cfg.model).apply({"params": params}, frame["images"], frame["lidar2img"], method="image_branch")
+    out = PFTrack(cfg.model, compute_dtype(cfg)).apply({"params": params}, frame["images"], frame["lidar2img"],
+                                                       method="image_branch")
+    return out if compute_dtype(cfg) is None else to_float32(out)
 
 
 def apply_model(params, cfg, frame, track_feat, track_ref, track_queue, track_queue_mask,
                 track_valid, *, train, rng=None, dn_ref=None, dn_valid=None, prev_keys=None, prev_lidar2img=None):
     """Raw model call on arrays -> (FrameOutputs, aux)."""
     rngs = {"dropout": fast_key(rng)} if (train and rng is not None) else {}
-    out = PFTrack(cfg.model).apply({"params": params}, frame["images"], frame["lidar2img"],
+    out = PFTrack(cfg.model, compute_dtype(cfg)).apply({"params": params}, frame["images"], frame["lidar2img"],
                                    track_feat, track_ref, track_queue, track_queue_mask,
                                    track_valid, train=train, rngs=rngs, dn_ref=dn_ref, dn_valid=dn_valid,
                                    prev_keys=prev_keys, prev_lidar2img=prev_lidar2img)

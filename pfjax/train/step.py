@@ -22,6 +22,7 @@ import numpy as np
 from flax import struct
 
 from pfjax import models
+from pfjax.models.precision import checkpoint_fn
 from pfjax.train import assignment, losses
 from pfjax.train.optim import IMAGE_BRANCH
 
@@ -160,6 +161,8 @@ def clip_loss(params, cfg, clip, rng):
         return (state, slot_gt), (terms, stats)
 
     carry0 = (init_state(cfg), jnp.full((cfg.tracker.num_slots,), assignment.NO_GT, jnp.int32))
+    # model.remat "frames": the scan keeps each frame's carry only and recomputes the frame in the backward
+    body = checkpoint_fn(body, "frames" in cfg.model.remat, cfg.model.remat_policy)
     (state, _), (terms, stats) = jax.lax.scan(
         body, carry0, (jnp.arange(num_frames), clip["frames"], clip["targets"]))
     terms = {k: v.sum() for k, v in terms.items()}
