@@ -9,6 +9,11 @@ any moment -- also in the middle of a save -- leaves the last complete checkpoin
 ``latest_step()``; incomplete temporaries are cleaned up on the next start. The last ``keep``
 checkpoints are kept. ``asynchronous=False`` writes before returning.
 
+A completed step gets its files' checksums (pfjax.integrity); a save that fails (full disk, permission,
+I/O) raises one CheckpointError line, at the next step at the latest, with its partial files removed.
+``restore`` starts from the newest step whose files match their checksums and reads whole, moving corrupt
+ones to WORKDIR/corrupt_checkpoints/ with a warning; orbax's log goes to WORKDIR/checkpoint.log.
+
 The optimiser state is stored *packed*: one flat vector per dtype instead of its ~400 leaves
 (AdamW's two moments of every parameter). Orbax's cost is per leaf (tensorstore files, metadata,
 Python under the GIL beside the running step): packing cuts what 39 saves cost a 400-step tiny_f1
@@ -195,11 +200,15 @@ class Checkpoints:
         if state is None:
             raise I.CheckpointError(f"no intact checkpoint: {listed}; move them away or use a fresh --workdir",
                                     file=str(self.directory))
-        for step, reason in corrupt:
-            dest = I.move_aside(self.directory / str(step))
+        for step, reason in corrupt:   # (multi-process: process 0 moves them, every process waits for it)
+            dest = I.move_aside(self.directory / str(step)) if jax.process_index() == 0 else \
+                self.directory.parent / I.CORRUPT_DIR / str(step)
             warn(f"warning: checkpoint {step} is corrupt ({reason}); moved to {dest}"
                  + (f"; resuming from step {found}" if step > found else ""))
         if corrupt:
+            if jax.process_count() > 1:
+                from jax.experimental import multihost_utils
+                multihost_utils.sync_global_devices("pfjax_corrupt_checkpoints_moved")
             self.manager.reload()
         return state, found
 
