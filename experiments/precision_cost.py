@@ -1,7 +1,7 @@
 """The cost of issue 48's options on this box, in one run (run it alone: it times):
 
-    pfjax world --out /tmp/w_easy --scenes 0 --val-scenes 2 --samples 20 --seed 4249 --difficulty easy
-    python experiments/precision_cost.py --world /tmp/w_easy [--steps 6] [--json]
+    pfjax world --out w_easy --scenes 0 --val-scenes 2 --samples 20 --seed 4249 --difficulty easy
+    python experiments/precision_cost.py --world w_easy [--steps 6] [--json]
 
 1. A ``shipped_f1`` training step (its batch of 2 clips, drawn from the world's val scenes) with
    ``model.remat`` off and on (every part, pfjax.models.precision): seconds per step (the median of ``--steps``

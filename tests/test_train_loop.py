@@ -1,5 +1,5 @@
 """`pfjax train` end to end, in subprocesses sharing one persistent compilation cache (the
-tiny_f3 step is compiled once per session): learning, SIGINT then an exact resume, SIGKILL during
+tiny_f3 step is compiled once per test run): learning, SIGINT then an exact resume, SIGKILL during
 a checkpoint save (the worst moment: the steps since the last complete checkpoint are lost and
 recomputed, so it also covers a kill mid-training), a 4-device sharded step == the 1-device step,
 CLI errors. Every subprocess costs ~60 s on a 2-vCPU box (tracing the step, not compiling it), so
