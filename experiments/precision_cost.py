@@ -35,9 +35,10 @@ def step_times(world, steps: int) -> dict:
     from pfjax.train.loop import make_sampler
 
     out = {}
+    # (remat changes no loading field: the scenes are loaded once, for both variants)
+    scenes = load_scenes(world, VERSION, "val", loader_config(get_config("shipped_f1"), training=True), progress=False)
     for label, name in (("remat off", "shipped_f1"), ("remat on", f"shipped_f1:remat={REMAT_PARTS}")):
         cfg = get_config(name)
-        scenes = load_scenes(world, VERSION, "val", loader_config(cfg, training=True), progress=False)
         sampler = make_sampler(cfg, scenes)
         tx = optim.make_optimizer(cfg.train, cfg.train.total_steps)
         state = S.init_train_state(cfg, jax.random.key(0), tx)

@@ -120,12 +120,9 @@ def cause(error: BaseException) -> str:
 
 
 def free_space(directory) -> str:
-    """'24 KiB free' on the filesystem holding ``directory`` (its nearest existing parent)."""
-    p = Path(directory)
-    while not p.exists() and p != p.parent:
-        p = p.parent
+    """'24.0 KiB free' on the filesystem holding ``directory``."""
     try:
-        n = shutil.disk_usage(p).free
+        n = shutil.disk_usage(directory).free
     except OSError:
         return "free space unknown"
     for unit in ("bytes", "KiB", "MiB", "GiB"):

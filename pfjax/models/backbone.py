@@ -22,7 +22,7 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
-from pfjax.models.precision import remat as remat_cls
+from pfjax.models.precision import policy as remat_policy, remat as remat_cls
 
 IMAGE_MEAN = jnp.array([123.675, 116.28, 103.53], jnp.float32)
 IMAGE_STD = jnp.array([58.395, 57.12, 57.375], jnp.float32)
@@ -120,7 +120,7 @@ class SmallCNN(nn.Module):
                 x = nn.relu(x + nn.GroupNorm(num_groups=min(8, w), dtype=dt, name=f"gn{i}_{j}")(y))
             return x
         if self.remat:
-            stage = nn.remat(stage, static_argnums=(2,), policy=getattr(jax.checkpoint_policies, self.policy))
+            stage = nn.remat(stage, static_argnums=(2,), policy=remat_policy(self.policy))
         stages = []
         for i in range(len(self.widths)):
             x = stage(self, x, i)

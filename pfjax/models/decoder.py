@@ -79,10 +79,6 @@ class DecoderLayer(nn.Module):
         return FFN(self.embed_dim, self.ffn_dim, self.dropout, self.eps, dt, name="ffn")(x, train)
 
 
-def decoder_layer(remat: bool = False, policy: str = "nothing_saveable"):
-    """DecoderLayer, or DecoderLayer under ``jax.checkpoint`` (``train``, argument 7, static)."""
-    return remat_cls(DecoderLayer, remat, policy, (7,))
-
 
 class PETRDecoder(nn.Module):
     """L decoder layers over all camera tokens; returns every layer's output after the
@@ -105,7 +101,7 @@ class PETRDecoder(nn.Module):
         if self_mask is None:
             self_mask = jnp.broadcast_to(query_valid[None, :], (x.shape[0], x.shape[0]))
         final_norm = nn.LayerNorm(epsilon=self.eps, dtype=self.dtype, name="final_norm")
-        layer = decoder_layer(self.remat, self.policy)
+        layer = remat_cls(DecoderLayer, self.remat, self.policy, (7,))   # (argument 7, train: static)
         outs = []
         for i in range(self.num_layers):
             x = layer(self.embed_dim, self.num_heads, self.ffn_dim, self.dropout, eps=self.eps, dtype=self.dtype,

@@ -40,6 +40,7 @@ import numpy as np
 import orbax.checkpoint as ocp
 
 from pfjax.errors import DatasetError
+from pfjax.models.export import param_shapes, tree_mismatch
 from pfjax import integrity as I
 
 
@@ -226,11 +227,9 @@ class Checkpoints:
         packed = _shapes(_state_items(abstract_state, True)["train"]) == stored["train"]
         items = _state_items(abstract_state, packed)   # (not packed: a checkpoint written before packing)
         for item in ("params", "train"):
-            if _shapes(items[item]) != stored[item]:
-                want, got = _shapes(items[item]), stored[item]
-                what = next((f"{k}: {got.get(k, 'absent')} stored, {want.get(k, 'absent')} here"
-                             for k in sorted(want.keys() | got.keys()) if want.get(k) != got.get(k)))
-                raise DatasetError(f"checkpoint {step} does not match this config's model/optimiser ({item} "
+            what = tree_mismatch(_shapes(items[item]), stored[item])
+            if what is not None:
+                raise DatasetError(f"checkpoint {step} does not match this config's model/optimiser ({item}: "
                                    f"{what}); use a fresh --workdir", file=str(self.directory))
         try:
             out = self.manager.restore(step, args=ocp.args.Composite(
@@ -261,6 +260,4 @@ class _Unreadable(Exception):
 
 def _shapes(tree) -> dict:
     """{key path: shape} of a tree of arrays, ShapeDtypeStructs or orbax metadata."""
-    tree = getattr(getattr(tree, "item_metadata", tree), "tree", tree)
-    return {jax.tree_util.keystr(k): tuple(getattr(v, "shape", ()) or ())
-            for k, v in jax.tree_util.tree_leaves_with_path(tree)}
+    return param_shapes(getattr(getattr(tree, "item_metadata", tree), "tree", tree))
