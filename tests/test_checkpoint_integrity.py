@@ -190,8 +190,8 @@ def test_unreadable_step_without_checksums_is_corrupt_not_a_config_mismatch(tmp_
 def test_another_config_is_a_mismatch_not_corruption(tmp_path):
     ck_dir = saved_run(tmp_path, steps=(1,))
     ck = Checkpoints(ck_dir)
-    with pytest.raises(DatasetError, match=r"does not match this config's model/optimiser \(params \['w'\]: "
-                                           r"\(262144,\) stored, \(8,\) here\)") as e:
+    with pytest.raises(DatasetError, match=r"does not match this config's model/optimiser \(params: parameter "
+                                           r"\['w'\] has shape \(262144,\), model needs \(8,\)\)") as e:
         ck.restore(abstract(toy_state(0, n=8)))
     ck.close()
     assert not isinstance(e.value, I.CheckpointError)
@@ -289,8 +289,9 @@ def test_cli_full_disk_then_corrupt_newest_then_resume(tiny_world, small_disk):
     errors = [ln for ln in p.stderr.splitlines() if "error" in ln.lower()]
     assert len(errors) == 1 and errors[0].startswith("pfjax train: error: saving checkpoint 30 to "
                                                      f"{work / 'checkpoints'} failed: no space left on device"), errors
-    last = json.loads((work / "metrics.jsonl").read_text().splitlines()[-1])["step"]
-    assert 30 <= last <= 35   # stopped within a few steps of the failed background save
+    rows = [json.loads(ln) for ln in (work / "metrics.jsonl").read_text().splitlines()]
+    after = [r["s_per_step"] for r in rows if r["step"] > 30]
+    assert rows[-1]["step"] >= 30 and sum(after) < 5, after   # stopped within 5 s of the failed background save
     assert sorted(p.name for p in (work / "checkpoints").iterdir()) == ["10", "20"]
     assert all(I.corruption(work / "checkpoints" / s) is None and I.has_checksums(work / "checkpoints" / s)
                for s in ("10", "20"))
