@@ -4,6 +4,7 @@ lateral, for GT and predictions in each ego-distance bin (default 0-20, 20-30, 3
 
     pfjax track --checkpoint runs/f1 --dataroot W --split val --task detection --out det.json
     python experiments/range_errors.py --results det.json --dataroot W [--split val] [--json]
+    python experiments/range_errors.py --results det.json --dataroot W --vehicles   # per class, 0-20 / ... / 40-50 m
 
 AP per bin: the devkit's class data and greedy matching (pfjax.eval.detection), both GT and
 predictions restricted to the bin (a box near an edge can lose its partner across it), averaged over
@@ -67,6 +68,50 @@ def range_report(tables, results: dict, split: str, bins=BINS, min_score: float 
     return rows
 
 
+VEHICLE_BINS = ((0.0, 20.0), (20.0, 30.0), (30.0, 40.0), (40.0, 50.0))
+
+
+def vehicle_report(tables, results: dict, split: str, classes=("car", "truck", "bus"), bins=VEHICLE_BINS,
+                   radius: float = 6.0, min_score: float = 0.2) -> list:
+    """Per class and ego-distance bin: every GT box gets the nearest same-class prediction of its sample
+    (score >= ``min_score``) within ``radius`` m (xy); the median |range error| (along the ego-to-GT ray), its
+    signed median (> 0: placed too far), the median lateral error and the share matched. The issue "Vehicles
+    where they stand" states its aims on these rows."""
+    from pfjax.eval.detection import CONFIG
+    from pfjax.eval.validate import parse_results
+
+    tokens = tables.split_sample_tokens(split)
+    pred = tables.filter_boxes(parse_results(results, tokens, "detection", path="results"), CONFIG["class_range"])
+    gt = tables.filter_boxes(tables.load_gt(tokens, "detection"), CONFIG["class_range"])
+    err = {(c, b): [] for c in classes for b in bins}
+    count = {(c, b): 0 for c in classes for b in bins}
+    for t, boxes in gt.items():
+        ego = np.asarray(tables.ego_translation[t][:2])
+        for b in boxes:
+            where = [r for r in bins if r[0] <= b.ego_dist < r[1]]
+            if b.name not in classes or not where:
+                continue
+            count[b.name, where[0]] += 1
+            cand = np.array([q.translation[:2] for q in pred[t] if q.name == b.name and q.score >= min_score])
+            if not len(cand):
+                continue
+            d = np.linalg.norm(cand - np.asarray(b.translation[:2]), axis=1)
+            if d.min() >= radius:
+                continue
+            e = cand[int(np.argmin(d))] - np.asarray(b.translation[:2])
+            ray = np.asarray(b.translation[:2]) - ego
+            ray = ray / max(np.linalg.norm(ray), 1e-6)
+            err[b.name, where[0]].append((float(e @ ray), float(e[0] * ray[1] - e[1] * ray[0])))
+    rows = []
+    for (c, (lo, hi)), e in err.items():
+        e = np.asarray(e).reshape(-1, 2)
+        med = (lambda x: round(float(np.median(x)), 3) if len(x) else math.nan)
+        rows.append(dict(cls=c, range=f"{lo:g}-{hi:g} m", gt=count[c, (lo, hi)],
+                         matched=round(len(e) / max(count[c, (lo, hi)], 1), 3), range_m=med(np.abs(e[:, 0])),
+                         range_signed_m=med(e[:, 0]), lateral_m=med(np.abs(e[:, 1]))))
+    return rows
+
+
 def main(argv=None):
     from pfjax.data.splits import add_dataset_arguments
 
@@ -75,14 +120,23 @@ def main(argv=None):
     add_dataset_arguments(p)
     p.add_argument("--min-score", type=float, default=0.2, help="score of a box that counts for the centre error")
     p.add_argument("--json", action="store_true", help="print the rows as JSON")
+    p.add_argument("--vehicles", action="store_true", help="the per-class (car, truck, bus), per-range table of range "
+                   "and lateral errors (matched within 6 m) instead")
     args = p.parse_args(argv)
     from pfjax.eval.gt import Tables
     from pfjax.eval.validate import read_results
 
-    rows = range_report(Tables(args.dataroot, args.version), read_results(args.results), args.split,
-                        min_score=args.min_score)
+    report = vehicle_report if args.vehicles else range_report
+    rows = report(Tables(args.dataroot, args.version), read_results(args.results), args.split, min_score=args.min_score)
     if args.json:
         print(json.dumps(rows))
+        return 0
+    if args.vehicles:
+        print("| class | range | GT | matched within 6 m | median range error (signed) | median lateral error |")
+        print("|---|---|---|---|---|---|")
+        for r in rows:
+            print(f"| {r['cls']} | {r['range']} | {r['gt']} | {r['matched']:.2f} | {r['range_m']:.2f} m "
+                  f"({r['range_signed_m']:+.2f}) | {r['lateral_m']:.2f} m |")
         return 0
     print("| range | GT | AP@0.5 / 1 / 2 / 4 m | recall at 4 m | median radial / lateral error |")
     print("|---|---|---|---|---|")

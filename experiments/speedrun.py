@@ -66,13 +66,15 @@ def main(argv=None):
     if task == "detection":
         from pfjax.eval.gt import Tables
         from pfjax.eval.validate import read_results
-        from range_errors import range_report
+        from range_errors import range_report, vehicle_report
         row.update(mAP=round(m["mean_ap"], 4), NDS=round(m["nd_score"], 4),
                    class_ap={k: round(v, 3) for k, v in m["mean_dist_aps"].items()},
                    ap_by_threshold={th: round(sum(d[th] for d in m["label_aps"].values()) / len(m["label_aps"]), 4)
                                     for th in next(iter(m["label_aps"].values()))},
                    tp_errors={k: round(float(v), 3) for k, v in m["tp_errors"].items()},
-                   by_range=range_report(Tables(args.val, tp.V), read_results(out), "val"))
+                   by_range=range_report(Tables(args.val, tp.V), read_results(out), "val"),
+                   vehicle_ap={c: {th: round(v, 4) for th, v in m["label_aps"][c].items()} for c in ("car", "truck", "bus")},
+                   vehicles=vehicle_report(Tables(args.val, tp.V), read_results(out), "val"))
     else:
         row.update(AMOTA=round(m["amota"], 4), AMOTP=round(m["amotp"], 3), RECALL=round(m["recall"], 4),
                    IDS=m["ids"], class_amota={k: round(v, 3) for k, v in m["label_metrics"]["amota"].items()})

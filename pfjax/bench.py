@@ -89,7 +89,8 @@ def synthetic_frames(cfg, T, seed=0):
     prev2cur[0] = np.eye(4)
     return dict(images=rng.integers(0, 256, (T, m.num_cameras, h, w, 3), dtype=np.uint8),
                 lidar2img=np.repeat(cams[None], T, 0),
-                prev2cur=prev2cur, timestamp=(np.arange(T) * 0.5).astype(np.float32))
+                prev2cur=prev2cur, timestamp=(np.arange(T) * 0.5).astype(np.float32),
+                ground=np.tile(np.array([0.0, 0.0, 1.0, -1.8], np.float32), (T, 1)))   # ground 1.8 m below the LiDAR
 
 
 def _best(fn, reps):

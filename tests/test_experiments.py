@@ -338,6 +338,35 @@ def test_range_errors_splits_a_known_offset_into_radial_and_lateral(tiny_world):
         assert not math.isnan(r["ap"]["4.0"])
 
 
+def test_vehicle_report_reads_a_known_range_offset_with_its_sign(tiny_world):
+    """Detections = the GT moved 1.5 m nearer along the ego ray: every class's matched share 1, median range
+    error 1.5 m with sign -, lateral 0; boxes 7 m off are beyond the 6 m match (most GT left unmatched)."""
+    import range_errors
+
+    tables, tokens, gt = _val_gt(tiny_world)
+    classes = sorted({b.name for bs in gt.values() for b in bs} & {"car", "truck", "bus", "trailer"})
+    assert classes
+
+    def moved(metres):
+        results = {}
+        for tok in tokens:
+            ego = np.asarray(tables.ego_translation[tok][:2])
+            results[tok] = []
+            for b in gt[tok]:
+                xy = np.asarray(b.translation[:2])
+                ray = (xy - ego) / max(np.linalg.norm(xy - ego), 1e-6)
+                results[tok].append(_box_from_gt(b, (*(xy + metres * ray), b.translation[2]), 1.0))
+        return {"meta": {"use_camera": True}, "results": results}
+    bins = ((0.0, 25.0), (25.0, 60.0))
+    rows = [r for r in range_errors.vehicle_report(tables, moved(-1.5), "val", classes=classes, bins=bins) if r["gt"]]
+    assert rows
+    for r in rows:
+        assert r["matched"] == 1.0 and abs(r["range_m"] - 1.5) < 1e-3 and abs(r["range_signed_m"] + 1.5) < 1e-3, r
+        assert r["lateral_m"] < 1e-3, r
+    far = [r for r in range_errors.vehicle_report(tables, moved(7.0), "val", classes=classes, bins=bins) if r["gt"]]
+    assert all(r["matched"] < 0.5 for r in far), far    # only a neighbour's moved box within 6 m matches
+
+
 def test_refinement_gap_reports_every_stage_and_measures_distance_like_scipy(tiny_world, tmp_path, capsys):
     """experiments/refinement_gap.py on a random tiny model with the centre head: one line per stage
     (reference, each decoder layer, refined) and the top-40 line; its distance is scipy's nearest xy distance."""

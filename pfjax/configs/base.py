@@ -124,6 +124,16 @@ class ModelConfig(_Replace):
     centre_owners: int = 2             # A slots per location (nearest owner first)
     centre_skip: bool = False          # the centre head also reads the backbone's stride-8 stage (an FPN lateral,
                                        # zero-initialised; small_cnn only): without it it sees stride-16 features
+    centre_skip4: bool = False         # ... and its stride-4 stage, space-to-depth to stride 8 (zero-initialised;
+                                       # needs centre_skip): sub-cell detail for the ground contact
+    # pfjax option, not in PF-Track (issue 45; MonoGround's ground-plane prior, SMOKE / RTM3D's projected keypoints,
+    # MonoFlex / GUPNet's uncertainty-weighted depths): per slot the centre head also regresses the pixel of its
+    # object's ground contact (the box's bottom centre), lifts it onto the frame's ground plane (frame["ground"],
+    # from the LiDAR's calibration, plus a learned per-camera height) and fuses the depth this gives with its direct
+    # depth by learned Laplace uncertainties (pfjax.models.centre_head, docs/METHOD.md §9.9).
+    ground_depth: bool = False
+    ground_b_gain: float = 1.0         # its log b = gain x the head's output: Adam moves an output ~lr a step, slow from
+                                       # the ground depth's initial b = e^5 (BENCHMARKS.md "Vehicles")
     # pfjax option (MV2D / Far3D image proposals, DINO's query selection): the last num_proposals of the
     # num_queries fresh queries take their reference points from the centre head's top-scoring slots of the
     # frame, lifted to 3-D by its depth and offset (needs centre_head); the rest stay learned.
@@ -171,6 +181,12 @@ class ModelConfig(_Replace):
             raise ValueError("config field centre_skip=True: needs centre_head=True, centre_stride=8 and the "
                              f"small_cnn backbone (got centre_head={self.centre_head}, centre_stride="
                              f"{self.centre_stride}, backbone {self.backbone.name!r})")
+        if self.centre_skip4 and not self.centre_skip:
+            raise ValueError("config field centre_skip4=True: needs centre_skip=True (the stride-8 skip it joins)")
+        if self.ground_b_gain <= 0:
+            raise ValueError(f"config field ground_b_gain={self.ground_b_gain!r}: give a gain > 0")
+        if self.ground_depth and not self.centre_head:
+            raise ValueError("config field ground_depth=True: needs centre_head=True (its slots regress the contact)")
         if self.num_proposals and not (self.centre_head and 0 < self.num_proposals <= self.num_queries):
             raise ValueError(f"config field num_proposals={self.num_proposals!r}: needs centre_head=True and at most "
                              f"num_queries={self.num_queries}")

@@ -65,6 +65,14 @@ def lidar_to_global(lidar_calib: dict, lidar_pose: dict) -> np.ndarray:
         lidar_calib["translation"], lidar_calib["rotation"])
 
 
+def ground_plane(lidar_calib: dict) -> np.ndarray:
+    """The ego frame's z = 0 plane in LiDAR coordinates -> [4] (n, d) with n . p = d, n up (unit): the prior of the
+    ground a vehicle stands on (``model.ground_depth``). On the synthetic world it is the plane through the GT boxes'
+    bottoms; on nuScenes the road is only near it, which the model's learned per-camera height absorbs."""
+    m = pose_matrix(lidar_calib["translation"], lidar_calib["rotation"])     # LiDAR -> ego
+    return np.concatenate([m[2, :3], [-m[2, 3]]]).astype(np.float32)
+
+
 def lidar_to_image(l2g: np.ndarray, cam_calib: dict, cam_pose: dict, aug: np.ndarray) -> np.ndarray:
     """4x4 LiDAR -> pixel (homogeneous; divide by row 2) for one camera."""
     cam2global = pose_matrix(cam_pose["translation"], cam_pose["rotation"]) @ pose_matrix(

@@ -21,7 +21,7 @@ import numpy as np
 from pfjax.classes import CAMERAS, DETECTION_CLASSES, category_to_detection_name
 from pfjax.data import validate as V
 from pfjax.data.cache import ImageCache, config_hash, default_cache_dir, sources_hash
-from pfjax.data.calib import lidar_to_global, lidar_to_image, resize_crop
+from pfjax.data.calib import ground_plane, lidar_to_global, lidar_to_image, resize_crop
 from pfjax.data.images import decode_all, image_size
 from pfjax.data.scene import annotation_neighbours, keyframe_sample_data, scene_samples
 from pfjax.data.splits import split_source
@@ -124,6 +124,7 @@ def load_scene(tables: Tables, scene: dict, cfg: LoaderConfig, cache: ImageCache
     T, N, G, F = len(samples), len(cfg.cameras), cfg.gt_capacity, cfg.future_len
     f_cs, f_ep = tables.file("calibrated_sensor"), tables.file("ego_pose")
     l2g = np.zeros((T, 4, 4))
+    ground = np.zeros((T, 4), np.float32)
     lidar2img = np.zeros((T, N, 4, 4))
     jobs = []
     points = np.full((T, cfg.lidar_points, 3), np.nan, np.float32)
@@ -133,6 +134,7 @@ def load_scene(tables: Tables, scene: dict, cfg: LoaderConfig, cache: ImageCache
         l_cs = _checked(tables, "calibrated_sensor", lid["calibrated_sensor_token"], lid, f_cs)
         l_ep = _checked(tables, "ego_pose", lid["ego_pose_token"], lid, f_ep)
         l2g[t] = lidar_to_global(l_cs, l_ep)
+        ground[t] = ground_plane(l_cs)
         if cfg.lidar_points:
             xyz = lidar_sweep(V.safe_path(tables.root, lid["filename"], tables.file("sample_data"), lid["token"]),
                               tables.file("sample_data"), lid["token"], lid["filename"])
@@ -166,7 +168,7 @@ def load_scene(tables: Tables, scene: dict, cfg: LoaderConfig, cache: ImageCache
         gt_future=gt["future"], gt_future_mask=gt["future_mask"], gt_visibility=gt["visibility"],
         gt_num_lidar_pts=gt["lidar_pts"], gt_num_radar_pts=gt["radar_pts"], gt_tokens=gt["tokens"],
         instance_tokens=gt["instances"], gt_velocity_valid=gt["velocity_valid"], gt_dropped=gt["dropped"],
-        lidar_points=points if cfg.lidar_points else None)
+        lidar_points=points if cfg.lidar_points else None, ground=ground)
 
 
 def lidar_sweep(path, file: str, token: str, filename: str) -> np.ndarray:

@@ -38,6 +38,8 @@ class SceneData:
     gt_dropped: int = 0            # GT boxes left out because a frame had more than G (the farthest go)
     lidar_points: np.ndarray | None = None  # [T, P, 3] float32 LIDAR_TOP keyframe points (LiDAR frame), NaN padding;
                                             # only when LoaderConfig.lidar_points > 0 (dense depth targets)
+    ground: np.ndarray | None = None        # [T, 4] float32 ground plane (n, d: n . p = d) in the LiDAR frame, from the
+                                            # LiDAR's calibration (pfjax.data.calib.ground_plane; model.ground_depth)
 
     @property
     def num_frames(self) -> int:
@@ -54,10 +56,14 @@ class SceneData:
         return out.astype(np.float32)
 
     def frames(self) -> dict:
-        """The model's input for the whole scene as one pytree of [T, ...] arrays (for lax.scan)."""
-        return dict(
+        """The model's input for the whole scene as one pytree of [T, ...] arrays (for lax.scan); ``ground`` only
+        where the scene has it."""
+        out = dict(
             images=self.images,
             lidar2img=self.lidar2img,
             prev2cur=self.prev2cur,
             timestamp=(self.timestamp - self.timestamp[0]).astype(np.float32),
         )
+        if self.ground is not None:
+            out["ground"] = self.ground
+        return out

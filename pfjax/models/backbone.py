@@ -106,7 +106,8 @@ class SmallCNN(nn.Module):
 
     @nn.compact
     def __call__(self, x, stride8: bool = False):
-        """-> [N, H/16, W/16, out_channels]; with ``stride8`` also the stride-8 stage's output [N, H/8, W/8, widths[1]]."""
+        """-> [N, H/16, W/16, out_channels]; with ``stride8`` also the earlier stages' outputs: (out, stride-8
+        [N, H/8, W/8, widths[1]], stride-4 [N, H/4, W/4, widths[0]])."""
         dt = self.dtype
         conv = {"matmul": lambda w, name: Conv3x3(w, dt, name=name),
                 "xla": lambda w, name: nn.Conv(w, (3, 3), padding=1, dtype=dt, name=name)}[self.conv3x3]
@@ -126,7 +127,7 @@ class SmallCNN(nn.Module):
             x = stage(self, x, i)
             stages.append(x)
         out = nn.Dense(self.out_channels, dtype=dt, name="proj")(x)
-        return (out, stages[1]) if stride8 else out
+        return (out, stages[1], stages[0]) if stride8 else out
 
 
 class Bottleneck(nn.Module):

@@ -99,7 +99,8 @@ class PFTrack(nn.Module):
         if c.aux_2d:
             self.aux_2d_head = Aux2DHead(c.num_classes)
         if c.centre_head:
-            self.centre_head = CentreHead(c.centre_owners, stride=c.centre_stride)
+            self.centre_head = CentreHead(c.centre_owners, stride=c.centre_stride, ground_depth=c.ground_depth,
+                                          b_gain=c.ground_b_gain)
         if c.point_sampling:
             self.point_sampling = PointSampling(C, c.stride, aux_stride=c.centre_stride if c.centre_head else 0)
         if c.prediction:
@@ -108,33 +109,42 @@ class PFTrack(nn.Module):
                 md, max(1, min(c.num_heads, md // 8)), c.motion_ffn_dim or c.ffn_dim, c.dropout, c.num_motion_layers,
                 c.fut_len, c.reasoning_layers, c.layer_norm_eps, dt)
 
-    def image_branch(self, images, lidar2img):
+    def image_branch(self, images, lidar2img, ground=None):
         """The image side alone: images uint8 [N, H, W, 3], lidar2img [N, 4, 4] -> the centre head's output
         [N, h', w', A * 20 + 1] (``model.centre_head``; train.image_only trains this on its own)."""
-        return self._image_features(images, lidar2img)[1]
+        return self._image_features(images, lidar2img, ground)[1]
 
-    def _image_features(self, images, lidar2img):
+    def _image_features(self, images, lidar2img, ground=None):
         """-> (fmap [N, h, w, C] stride 16, centre head output or None)."""
         c = self.cfg
         if c.centre_skip:
-            feat, fine = self.backbone(normalize_images(images), stride8=True)
+            feat, fine, fine4 = self.backbone(normalize_images(images), stride8=True)
         else:
-            feat, fine = self.backbone(normalize_images(images)), None
+            feat, fine, fine4 = self.backbone(normalize_images(images)), None, None
+        fine4 = fine4 if c.centre_skip4 else None
         fmap = self.input_proj(feat)
-        return fmap, (self.centre_head(fmap, lidar2img, fine) if c.centre_head else None)
+        if not c.centre_head:
+            return fmap, None
+        if c.ground_depth and ground is None:
+            raise ValueError("model.ground_depth=True needs each frame's ground plane: frame['ground'] [4] (the loader "
+                             "writes it from the LiDAR's calibration; SceneData.ground)")
+        if not c.ground_depth:
+            return fmap, self.centre_head(fmap, lidar2img, fine, fine4)
+        return fmap, self.centre_head(fmap, lidar2img, fine, fine4, ground, normalize_images(images))
 
     def __call__(self, images, lidar2img, track_feat, track_ref, track_queue, track_queue_mask,
-                 track_valid, train=False, dn_ref=None, dn_valid=None, prev_keys=None, prev_lidar2img=None):
+                 track_valid, train=False, dn_ref=None, dn_valid=None, prev_keys=None, prev_lidar2img=None,
+                 ground=None):
         """images uint8 [N, H, W, 3], lidar2img [N, 4, 4]; track_* [K, ...] (sanitised by the
         caller: dead slots hold zeros); training's denoising queries (``train.dn_queries``) dn_ref
         [D, 3] normalised, dn_valid [D]; ``model.prev_frame_keys``: the previous frame's tokens prev_keys [N h w, C]
         and its cameras in this frame's LiDAR coordinates prev_lidar2img [N, 4, 4] (all zeros or None: no previous
-        frame) -> dict of FrameOutputs fields."""
+        frame); ground [4] this frame's ground plane (``model.ground_depth``) -> dict of FrameOutputs fields."""
         c = self.cfg
         pc = tuple(c.pc_range)
         M, K, C = c.num_queries, track_feat.shape[0], c.embed_dim
         # Camera tokens with PETR 3-D position embedding (keys only).
-        fmap, centre_out = self._image_features(images, lidar2img)    # [N, h, w, C]; [N, h', w', A * 20 + 1]
+        fmap, centre_out = self._image_features(images, lidar2img, ground)   # [N, h, w, C]; [N, h', w', A * F + 1]
         image_logits = None
         if c.aux_2d:   # [N, h, w, 10 + 1]
             image_logits = self.aux_2d_head(fmap)
@@ -256,7 +266,8 @@ def dummy_frame(cfg):
     w, h = m.image_size
     return dict(images=jnp.zeros((m.num_cameras, h, w, 3), jnp.uint8),
                 lidar2img=jnp.broadcast_to(jnp.eye(4, dtype=jnp.float32), (m.num_cameras, 4, 4)),
-                prev2cur=jnp.eye(4, dtype=jnp.float32), timestamp=jnp.zeros((), jnp.float32))
+                prev2cur=jnp.eye(4, dtype=jnp.float32), timestamp=jnp.zeros((), jnp.float32),
+                ground=jnp.array([0.0, 0.0, 1.0, -1.8], jnp.float32))
 
 
 @functools.partial(jax.jit, static_argnums=1)
@@ -265,14 +276,14 @@ def init(rng, cfg):
     for shapes without compute."""
     frame = dummy_frame(cfg)
     variables = PFTrack(cfg.model).init({"params": fast_key(rng)}, frame["images"], frame["lidar2img"],
-                                        *dummy_track_inputs(cfg), train=False)
+                                        *dummy_track_inputs(cfg), train=False, ground=frame["ground"])
     return variables["params"]
 
 
 def image_branch(params, cfg, frame):
     """Backbone + centre head of one frame -> centre head output [N, h', w', A * 20 + 1] (no decoder)."""
     out = PFTrack(cfg.model, compute_dtype(cfg)).apply({"params": params}, frame["images"], frame["lidar2img"],
-                                                       method="image_branch")
+                                                       frame.get("ground"), method="image_branch")
     return out if compute_dtype(cfg) is None else to_float32(out)
 
 
@@ -283,7 +294,7 @@ def apply_model(params, cfg, frame, track_feat, track_ref, track_queue, track_qu
     out = PFTrack(cfg.model, compute_dtype(cfg)).apply({"params": params}, frame["images"], frame["lidar2img"],
                                    track_feat, track_ref, track_queue, track_queue_mask,
                                    track_valid, train=train, rngs=rngs, dn_ref=dn_ref, dn_valid=dn_valid,
-                                   prev_keys=prev_keys, prev_lidar2img=prev_lidar2img)
+                                   prev_keys=prev_keys, prev_lidar2img=prev_lidar2img, ground=frame.get("ground"))
     outputs = FrameOutputs(**out)
     aux = dict(num_valid=jnp.sum(outputs.valid))
     return outputs, aux

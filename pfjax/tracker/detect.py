@@ -81,5 +81,5 @@ def detect_sequence(params, cfg, frames, k_det: int = K_DET, mode: str = "scan")
     """
     if mode not in ("scan", "vmap"):
         raise ValueError(f"mode must be 'scan' or 'vmap', not {mode!r}")
-    frames = {k: frames[k] for k in ("images", "lidar2img")}   # nothing else is read
+    frames = {k: frames[k] for k in ("images", "lidar2img", "ground") if k in frames}   # nothing else is read
     return _detect_jit(params, cfg, frames, k_det, mode)

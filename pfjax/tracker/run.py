@@ -72,7 +72,7 @@ def detect_scene(params, cfg, frames, bucket=8, on_frames=None, k_det=None):
 
     T = int(frames["images"].shape[0])
     parts = []
-    for n, chunk in _chunks({k: frames[k] for k in ("images", "lidar2img")}, bucket):
+    for n, chunk in _chunks({k: frames[k] for k in ("images", "lidar2img", "ground") if k in frames}, bucket):
         det = tracker.detect_sequence(params, cfg, chunk, k_det=K_DET if k_det is None else k_det)
         parts.append({k: np.asarray(v) for k, v in jax.device_get(det).items()})
         if on_frames is not None:

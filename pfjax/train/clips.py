@@ -154,8 +154,10 @@ class ClipSampler:
         targets["gt_future"] = np.nan_to_num(targets["gt_future"]).astype(np.float32)
         if getattr(sc, "lidar_points", None) is not None:   # dense depth targets (model.centre_head)
             targets["lidar_points"] = sc.lidar_points[frames]
-        return {"frames": {"images": images, "lidar2img": lidar2img, "prev2cur": prev2cur, "timestamp": ts},
-                "targets": targets}
+        frames_out = {"images": images, "lidar2img": lidar2img, "prev2cur": prev2cur, "timestamp": ts}
+        if getattr(sc, "ground", None) is not None:   # the ground plane (model.ground_depth)
+            frames_out["ground"] = sc.ground[frames]
+        return {"frames": frames_out, "targets": targets}
 
     def batch(self, step: int, *, batch_size: int, seed: int, rows=None) -> dict:
         """The ``step``-th batch: dict of [B, L, ...] arrays (deterministic in (seed, step)).

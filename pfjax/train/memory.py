@@ -48,6 +48,8 @@ def abstract_batch(cfg, batch_size: int = 1) -> dict:
     f32, i32 = jnp.float32, jnp.int32
     frames = dict(images=s((B, L, N, h, w, 3), jnp.uint8), lidar2img=s((B, L, N, 4, 4), f32),
                   prev2cur=s((B, L, 4, 4), f32), timestamp=s((B, L), f32))
+    if m.ground_depth:   # the frame's ground plane (model.ground_depth; nothing else reads it)
+        frames["ground"] = s((B, L, 4), f32)
     targets = dict(gt_boxes=s((B, L, G, 10), f32), gt_labels=s((B, L, G), i32), gt_ids=s((B, L, G), i32),
                    gt_mask=s((B, L, G), bool), gt_future=s((B, L, G, F, 2), f32),
                    gt_future_mask=s((B, L, G, F), bool), gt_num_lidar_pts=s((B, L, G), i32))

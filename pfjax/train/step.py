@@ -58,22 +58,24 @@ def aux_2d_term(image_logits, targets, lidar2img, cfg):
     return t.aux_2d_weight * aux_2d_loss(image_logits, labels, depth, alpha=t.focal_alpha, gamma=t.focal_gamma)
 
 
-def centre_term(centre_out, targets, lidar2img, cfg):
+def centre_term(centre_out, targets, lidar2img, cfg, ground=None):
     """The weighted centre-head terms of one frame (pfjax.train.centre_targets; GT seen by a sensor own slots,
-    dense depth from ``targets["lidar_points"]`` when the batch has them)."""
+    dense depth from ``targets["lidar_points"]`` when the batch has them; ``ground`` [4] the frame's ground plane,
+    for the contact targets of ``model.ground_depth``)."""
     from pfjax.train.centre_targets import centre_loss
 
     t, m = cfg.train, cfg.model
     terms = centre_loss(centre_out, gt_boxes=targets["gt_boxes"], gt_labels=targets["gt_labels"],
                         gt_mask=targets["gt_mask"] & (targets["gt_num_lidar_pts"] > 0), lidar2img=lidar2img,
                         points=targets.get("lidar_points"), stride=m.centre_stride, owners=m.centre_owners,
-                        alpha=t.focal_alpha, gamma=t.focal_gamma)
+                        alpha=t.focal_alpha, gamma=t.focal_gamma, ground=ground if m.ground_depth else None)
     return dict(centre_head=t.centre_weight * terms["centre"], lidar_depth=t.depth_weight * terms["depth"])
 
 
-def frame_loss(outputs, live, slot_gt, targets, cfg, lidar2img=None):
+def frame_loss(outputs, live, slot_gt, targets, cfg, lidar2img=None, ground=None):
     """One frame -> (dict of loss terms, refined_index [Q], num_pos). ``lidar2img`` [N, 4, 4] is
-    needed only for the auxiliary 2-D term (``model.aux_2d``)."""
+    needed only for the image terms (``model.aux_2d``, ``model.centre_head``), ``ground`` [4] for
+    ``model.ground_depth``'s."""
     t = cfg.train
     m = cfg.model.num_queries
     layer_index, refined_index = assignment.assign(outputs, live, slot_gt, targets, num_queries=m,
@@ -94,7 +96,7 @@ def frame_loss(outputs, live, slot_gt, targets, cfg, lidar2img=None):
         aux = aux_2d_term(outputs.image_logits, targets, lidar2img, cfg)
     centre = dict(centre_head=jnp.zeros((), jnp.float32), lidar_depth=jnp.zeros((), jnp.float32))
     if cfg.model.centre_head:
-        centre = centre_term(outputs.centre_out, targets, lidar2img, cfg)
+        centre = centre_term(outputs.centre_out, targets, lidar2img, cfg, ground)
     if outputs.dn_logits is not None:
         from pfjax.train.denoising import denoising_loss
         dn = denoising_loss(outputs, targets, cfg)
@@ -107,7 +109,7 @@ def image_clip_loss(params, cfg, clip):
     """``train.image_only``: the centre head's terms of every frame of a clip, from the image branch alone
     (pfjax.models.pftrack.image_branch) -> (loss, aux) shaped as ``clip_loss``'s (decoder terms zero)."""
     def frame(frame, targets):
-        return centre_term(models.image_branch(params, cfg, frame), targets, frame["lidar2img"], cfg)
+        return centre_term(models.image_branch(params, cfg, frame), targets, frame["lidar2img"], cfg, frame.get("ground"))
     terms = {k: v.sum() for k, v in jax.vmap(frame)(clip["frames"], clip["targets"]).items()}
     zero = jnp.zeros((), jnp.float32)
     terms = {k: terms.get(k, zero) for k in LOSS_TERMS}
@@ -145,7 +147,8 @@ def clip_loss(params, cfg, clip, rng):
             dn = dict(dn_ref=dn_ref, dn_valid=dn_valid)
         outputs, _ = models.frame_forward(params, cfg, state, frame, train=True,
                                          rng=jax.random.fold_in(rng, t), **dn)
-        terms, refined_index, num_pos = frame_loss(outputs, state.live, slot_gt, targets, cfg, frame["lidar2img"])
+        terms, refined_index, num_pos = frame_loss(outputs, state.live, slot_gt, targets, cfg, frame["lidar2img"],
+                                                   frame.get("ground"))
         num_tracks = state.live.sum()
         born = refined_index
         if cfg.train.fresh_on_tracked:   # fresh queries on held GT are positives, not births
