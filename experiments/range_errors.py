@@ -23,6 +23,21 @@ import numpy as np
 BINS = ((0.0, 20.0), (20.0, 30.0), (30.0, 50.0))
 
 
+def matched_error(box, preds, ego, radius: float, min_score: float):
+    """GT ``box``'s nearest same-class prediction of ``preds`` (score >= ``min_score``) within ``radius`` m (xy) ->
+    (its error along the ego-to-GT ray, > 0 too far; its error across it), metres; None without one."""
+    cand = np.array([q.translation[:2] for q in preds if q.name == box.name and q.score >= min_score])
+    if not len(cand):
+        return None
+    d = np.linalg.norm(cand - np.asarray(box.translation[:2]), axis=1)
+    if d.min() >= radius:
+        return None
+    e = cand[int(np.argmin(d))] - np.asarray(box.translation[:2])
+    ray = np.asarray(box.translation[:2]) - ego
+    ray = ray / max(np.linalg.norm(ray), 1e-6)
+    return float(e @ ray), float(e[0] * ray[1] - e[1] * ray[0])
+
+
 def range_report(tables, results: dict, split: str, bins=BINS, min_score: float = 0.2) -> list:
     from pfjax.eval.detection import CLASS_NAMES, CONFIG, accumulate, calc_ap, class_data, split_by_class
     from pfjax.eval.validate import parse_results
@@ -48,18 +63,10 @@ def range_report(tables, results: dict, split: str, bins=BINS, min_score: float 
             ego = np.asarray(tables.ego_translation[t][:2])
             for b in bs:
                 n_gt += 1
-                cand = [q for q in p[t] if q.name == b.name and q.score >= min_score]
-                if not cand:
-                    continue
-                xy = np.array([q.translation[:2] for q in cand])
-                d = np.linalg.norm(xy - np.asarray(b.translation[:2]), axis=1)
-                if d.min() >= 4.0:
-                    continue
-                err = xy[int(np.argmin(d))] - np.asarray(b.translation[:2])
-                ray = np.asarray(b.translation[:2]) - ego
-                ray = ray / max(np.linalg.norm(ray), 1e-6)
-                radial.append(abs(float(err @ ray)))
-                lateral.append(abs(float(err[0] * ray[1] - err[1] * ray[0])))
+                e = matched_error(b, p[t], ego, 4.0, min_score)
+                if e is not None:
+                    radial.append(abs(e[0]))
+                    lateral.append(abs(e[1]))
         rows.append(dict(range=f"{lo:g}-{hi:g} m", gt=n_gt, classes=len(aps[4.0]),
                          ap={str(th): round(float(np.mean(v)), 4) if v else math.nan for th, v in aps.items()},
                          recall_4m=round(len(radial) / max(n_gt, 1), 3),
@@ -92,16 +99,9 @@ def vehicle_report(tables, results: dict, split: str, classes=("car", "truck", "
             if b.name not in classes or not where:
                 continue
             count[b.name, where[0]] += 1
-            cand = np.array([q.translation[:2] for q in pred[t] if q.name == b.name and q.score >= min_score])
-            if not len(cand):
-                continue
-            d = np.linalg.norm(cand - np.asarray(b.translation[:2]), axis=1)
-            if d.min() >= radius:
-                continue
-            e = cand[int(np.argmin(d))] - np.asarray(b.translation[:2])
-            ray = np.asarray(b.translation[:2]) - ego
-            ray = ray / max(np.linalg.norm(ray), 1e-6)
-            err[b.name, where[0]].append((float(e @ ray), float(e[0] * ray[1] - e[1] * ray[0])))
+            e = matched_error(b, pred[t], ego, radius, min_score)
+            if e is not None:
+                err[b.name, where[0]].append(e)
     rows = []
     for (c, (lo, hi)), e in err.items():
         e = np.asarray(e).reshape(-1, 2)

@@ -148,9 +148,8 @@ def test_option_starts_where_the_model_without_it_was():
     base, new = _cfg(False), _cfg(True)
     p0 = models.init(jax.random.PRNGKey(0), base)
     p1 = models.init(jax.random.PRNGKey(3), new)
-    merged = jax.tree_util.tree_map(lambda x: x, p1)
     from flax.traverse_util import flatten_dict, unflatten_dict
-    flat, old = flatten_dict(merged), flatten_dict(p0)
+    flat, old = flatten_dict(p1), flatten_dict(p0)
     assert {k[:2] for k in flat if k not in old} == {("centre_head", n) for n in ("ground_out", "ground_height",
                                                                                   "fine4_proj", "refine_contact")}
     merged = unflatten_dict({k: old.get(k, v) for k, v in flat.items()})
