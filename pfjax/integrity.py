@@ -139,8 +139,10 @@ class QuietOrbaxLog(logging.Handler):
 
     A failed tensorstore write also completes futures of orbax's event loop after that loop has closed;
     tensorstore reports each as a bare ``RuntimeError: Event loop is closed`` traceback through
-    ``sys.unraisablehook``, hundreds of them, even after the run has ended: ``install`` routes exactly that
-    error to the log for the rest of the process."""
+    ``sys.unraisablehook``, hundreds of them, even after the run has ended; and the write futures nobody
+    awaited are garbage-collected later still, each logged by asyncio as 'Future exception was never
+    retrieved' with its traceback. ``install`` routes exactly those two to the log for the rest of the
+    process."""
 
     NAMES = ("absl", "asyncio")
 
@@ -194,6 +196,7 @@ class QuietOrbaxLog(logging.Handler):
 
             sys.excepthook = lambda kind, value, tb: late(value, tb) or default_hook(kind, value, tb)
             sys.unraisablehook = lambda u: late(u.exc_value, u.exc_traceback) or default_unraisable(u)
+            logging.getLogger("asyncio").addFilter(_never_retrieved)
         return self
 
     def remove(self):
@@ -204,3 +207,11 @@ class QuietOrbaxLog(logging.Handler):
 
 
 _LATE_LOOP_ERRORS: dict = {}
+
+
+def _never_retrieved(record) -> bool:
+    """asyncio's logger filter: an exception of a future nobody awaited goes to the newest checkpoint log."""
+    if "exception was never retrieved" not in str(record.msg):
+        return True
+    _LATE_LOOP_ERRORS["log"].emit(record)
+    return False

@@ -262,6 +262,34 @@ def test_a_failed_orbax_save_is_one_error_without_a_mountable_disk(tmp_path, mon
     assert I.cause(OSError(errno.EACCES, "x")) == "permission denied"
 
 
+def test_a_late_unawaited_write_error_goes_to_the_log_not_the_terminal(tmp_path):
+    """A failed save's write futures are garbage-collected after the checkpoints are closed (CI saw their
+    'Future exception was never retrieved' tracebacks on stderr): asyncio's record reaches the run's log, no
+    handler of the root logger; its other records still do."""
+    import asyncio
+    import gc
+    import logging
+    seen = []
+    root = logging.getLogger()
+    catch = logging.Handler()
+    catch.emit = seen.append
+    root.addHandler(catch)
+    try:
+        I.QuietOrbaxLog(tmp_path / I.LOG_FILE).install().remove()
+        loop = asyncio.new_event_loop()
+        fut = loop.create_future()
+        fut.set_exception(ValueError("RESOURCE_EXHAUSTED: No space left on device [os_error_code='28']"))
+        del fut
+        gc.collect()
+        loop.close()
+        logging.getLogger("asyncio").error("something else")
+    finally:
+        root.removeHandler(catch)
+    assert [r.getMessage() for r in seen] == ["something else"]
+    text = (tmp_path / I.LOG_FILE).read_text()
+    assert "Future exception was never retrieved" in text and "RESOURCE_EXHAUSTED" in text
+
+
 # ---------------------------------------------------------------- the command line
 
 CONFIG = "tiny_f1:checkpoint_every=10,keep_checkpoints=10"
