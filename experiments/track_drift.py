@@ -9,6 +9,10 @@ For every track whose first box (score >= ``--min-score``) lies within 2 m of a 
   boxes of a track, global frame (1: the track moves with its object; 0: it stays where it was);
 * the object's median speed and the track boxes' median decoded speed on the same steps.
 
+Then the **parked vehicles** (issue 44): every box of a car / truck / bus / trailer track whose object is annotated
+there standing (GT speed < 0.2 m/s), its xy distance to the object by track age (< 4 / >= 4 frames since birth) and
+the object's range from the ego (0-20 / 20-50 m): a track that learns from its past settles closer as it ages.
+
 First, over every track of the submission: how many tracks start, how many boxes each has, the boxes a
 frame and their scores' quartiles (the count that fell by half in the f3 continuations, BENCHMARKS.md
 "Scoring on 16-scene worlds").
@@ -107,6 +111,31 @@ def drift_report(tracks: dict, instances: dict, max_age: int = 8) -> dict:
     return out
 
 
+VEHICLES = ("car", "truck", "bus", "trailer")
+PARKED_RANGES = ((0.0, 20.0), (20.0, 50.0))
+
+
+def parked_report(tracks: dict, annotated: dict, ego: dict, young: int = 4, standing: float = 0.2) -> dict:
+    """``tracks`` from ``tracks_on_objects``; ``annotated``: sample token -> {instance: (x, y, speed m/s)} of every
+    GT; ``ego``: sample token -> ego (x, y) -> {(age bin "<4" / ">=4", range bin "0-20" / "20-50"): dict(median,
+    n)} over the vehicle tracks' boxes whose object stands there (NaN median where none)."""
+    errors = collections.defaultdict(list)
+    for name, inst, track in tracks.values():
+        if name not in VEHICLES:
+            continue
+        for age, (_, tok, b) in enumerate(track):
+            g = annotated.get(tok, {}).get(inst)
+            if g is None or g[2] >= standing:
+                continue
+            r = float(np.linalg.norm(np.subtract(g[:2], ego[tok][:2])))
+            rbin = next((f"{lo:g}-{hi:g}" for lo, hi in PARKED_RANGES if lo <= r < hi), None)
+            if rbin is not None:
+                errors[(f"<{young}" if age < young else f">={young}", rbin)].append(
+                    float(np.linalg.norm(np.subtract(b["translation"][:2], g[:2]))))
+    keys = [(a, f"{lo:g}-{hi:g}") for a in (f"<{young}", f">={young}") for lo, hi in PARKED_RANGES]
+    return {k: dict(median=float(np.median(errors[k])) if errors[k] else float("nan"), n=len(errors[k])) for k in keys}
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--results", required=True, help="tracking results JSON (pfjax track --out)")
@@ -125,7 +154,8 @@ def main(argv=None):
     every = tables.load_gt(list(data), "tracking")
     gt = tables.filter_boxes(every, TRACKING["class_range"])
     instances = {tok: {g.tracking_id: tuple(g.translation[:2]) for g in boxes} for tok, boxes in every.items()}
-    report = drift_report(tracks_on_objects(data, gt, tables.samples, args.min_score), instances, args.max_age)
+    tracks = tracks_on_objects(data, gt, tables.samples, args.min_score)
+    report = drift_report(tracks, instances, args.max_age)
     s = track_summary(data, tables.samples)
     print(f"{args.results}: {s['tracks']} tracks started, {s['boxes_per_track']:.1f} boxes each, "
           f"{s['boxes_per_frame']:.1f} boxes a frame, score quartiles "
@@ -137,6 +167,12 @@ def main(argv=None):
         print("  age:             " + " ".join(f"{a:5d}" for a in range(args.max_age)))
         print("  median distance: " + " ".join(f"{x:5.2f}" for x in r["distance"]))
         print("  within 2 m:      " + " ".join(f"{x:5.2f}" for x in r["within_2m"]))
+    annotated = {tok: {g.tracking_id: (*g.translation[:2], float(np.hypot(*g.velocity[:2]))) for g in boxes
+                       if np.all(np.isfinite(g.velocity[:2]))} for tok, boxes in every.items()}
+    parked = parked_report(tracks, annotated, tables.ego_translation)
+    print(f"{args.results}: parked vehicles (car / truck / bus / trailer standing < 0.2 m/s), median xy distance (boxes)")
+    for (age, rbin), r in parked.items():
+        print(f"  track age {age:>3} frames, {rbin:>5} m: {r['median']:.2f} m ({r['n']})")
     return 0
 
 

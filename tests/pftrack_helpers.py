@@ -23,6 +23,19 @@ def tiny_cfg(**kw):
 camera_rig = bench.camera_rig  # one synthetic rig for benchmarks and tests
 
 
+def scan_equals_loop(params, cfg, frames, field: str):
+    """``tracker.track_sequence`` (one lax.scan) and ``track_loop`` (frame by frame) agree on the outputs' boxes and
+    scores and on the final state's ``field``; -> the scanned final state."""
+    from pfjax import tracker
+
+    s_scan, o_scan = tracker.track_sequence(params, cfg, frames)
+    s_loop, o_loop = tracker.track_loop(params, cfg, frames)
+    np.testing.assert_allclose(np.asarray(getattr(s_scan, field)), np.asarray(getattr(s_loop, field)), atol=1e-4)
+    for k in ("boxes", "scores"):
+        np.testing.assert_allclose(np.asarray(o_scan[k]), np.asarray(o_loop[k]), atol=1e-4, err_msg=k)
+    return s_scan
+
+
 def random_frames(cfg, T, seed=0, ego_speed=1.0):
     """Synthetic scene: noisy copies of one random image per camera, a fixed camera rig, the
     ego moving ~ego_speed m/frame with small turns."""

@@ -266,6 +266,25 @@ def test_track_drift_follow_ratio_and_distance_by_age():
     assert s["score_quartiles"][1] == pytest.approx(0.9) and s["class_tracks"] == {"pedestrian": 4}
 
 
+def test_track_drift_parked_vehicles_by_age_and_range():
+    """A parked car 30 m ahead and a moving one 10 m ahead, each tracked 6 frames 1 m off then 0.2 m off: only the
+    parked one counts, its young boxes in '<4' and the rest in '>=4', both at 20-50 m."""
+    import track_drift
+
+    def box(x, tid):
+        return dict(translation=[x, 0.0, 0.0], tracking_score=0.9, tracking_name="car", tracking_id=tid)
+
+    toks = [f"s{t}" for t in range(6)]
+    tracks = {("A", "p"): ("car", "parked", [(t, tok, box(31.0 if t < 4 else 30.2, "p")) for t, tok in enumerate(toks)]),
+              ("A", "m"): ("car", "moving", [(t, tok, box(11.0, "m")) for t, tok in enumerate(toks)]),
+              ("A", "w"): ("pedestrian", "walker", [(t, tok, box(30.0, "w")) for t, tok in enumerate(toks)])}
+    annotated = {tok: {"parked": (30.0, 0.0, 0.05), "moving": (10.0, 0.0, 5.0), "walker": (30.0, 0.0, 0.0)} for tok in toks}
+    r = track_drift.parked_report(tracks, annotated, {tok: (0.0, 0.0) for tok in toks})
+    assert r[("<4", "20-50")] == dict(median=pytest.approx(1.0), n=4)
+    assert r[(">=4", "20-50")] == dict(median=pytest.approx(0.2), n=2)
+    assert r[("<4", "0-20")]["n"] == 0 and np.isnan(r[("<4", "0-20")]["median"])
+
+
 def test_over_seeds_gives_each_rows_mean_and_spread():
     rows = [dict(row="baseline", seed=0, variant="b", amota=0.30, ids=100.0, eval="-"),
             dict(row="baseline", seed=1, variant="b_s1", amota=0.34, ids=80.0, eval="-"),

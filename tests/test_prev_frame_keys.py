@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from pfjax import models, tracker
-from pftrack_helpers import random_frames, tiny_cfg
+from pftrack_helpers import random_frames, scan_equals_loop, tiny_cfg
 
 CFG = tiny_cfg(prev_frame_keys=True)
 
@@ -58,11 +58,7 @@ def test_propagation_moves_the_previous_cameras_with_the_ego():
 def test_scan_equals_loop_with_the_carried_tokens():
     params = models.init(jax.random.PRNGKey(1), CFG)
     frames = random_frames(CFG, 4, seed=1)
-    s_scan, o_scan = tracker.track_sequence(params, CFG, frames)
-    s_loop, o_loop = tracker.track_loop(params, CFG, frames)
-    np.testing.assert_allclose(np.asarray(s_scan.prev_keys), np.asarray(s_loop.prev_keys), atol=1e-5)
-    for k in ("boxes", "scores"):
-        np.testing.assert_allclose(np.asarray(o_scan[k]), np.asarray(o_loop[k]), atol=1e-4, err_msg=k)
+    s_scan = scan_equals_loop(params, CFG, frames, "prev_keys")
     last = frame_at(frames, 3)
     np.testing.assert_allclose(np.asarray(s_scan.prev_lidar2img), np.asarray(last["lidar2img"]), atol=1e-6)
 

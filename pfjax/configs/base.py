@@ -132,8 +132,8 @@ class ModelConfig(_Replace):
     # from the LiDAR's calibration, plus a learned per-camera height) and fuses the depth this gives with its direct
     # depth by learned Laplace uncertainties (pfjax.models.centre_head, docs/METHOD.md §9.9).
     ground_depth: bool = False
-    ground_b_gain: float = 1.0         # its log b = gain x the head's output: Adam moves an output ~lr a step, slow from
-                                       # the ground depth's initial b = e^5 (BENCHMARKS.md "Vehicles")
+    ground_b_gain: float = 50.0        # its log b = gain x the head's output: Adam moves an output ~lr a step, too slow
+                                       # from the ground depth's initial b = e^5 at 1 (BENCHMARKS.md "Vehicles", g3 / g4)
     # pfjax option (MV2D / Far3D image proposals, DINO's query selection): the last num_proposals of the
     # num_queries fresh queries take their reference points from the centre head's top-scoring slots of the
     # frame, lifted to 3-D by its depth and offset (needs centre_head); the rest stay learned.
@@ -151,6 +151,15 @@ class ModelConfig(_Replace):
     # embedding from that frame's cameras expressed in this frame's LiDAR coordinates, plus a learned embedding that
     # marks them; a scene's or clip's first frame sees its own tokens there (docs/METHOD.md §9.8).
     prev_frame_keys: bool = False
+    # pfjax options beyond the released code (issue 44, docs/METHOD.md §9.10; the released code keeps hist_xyz up to
+    # date with the ego motion but no transformer reads it): the tracker state keeps each query-queue entry's refined
+    # centre, moved by the ego motion at every propagation, and its age (s). past_positions: cross-frame attention and
+    # the motion head read each entry with an embedding of its displacement from the decoded centre and its age
+    # (zero-initialised). history_smoothing: the refined centre becomes a weighted mean of this frame's and the past
+    # centres carried forward by the refined velocity, the weights learned from each one's residual and age (they
+    # start equal: the mean of the track's history; StreamPETR / Sparse4D propagate instances, AB3DMOT smooths them).
+    past_positions: bool = False
+    history_smoothing: bool = False
     # pfjax option (issue 48; pfjax.models.precision): jax.checkpoint around the named parts, any of "backbone"
     # (each backbone block), "decoder" (each decoder layer), "reasoning" (the past / future reasoning blocks),
     # "frames" (the training clip's scan body); () = off. remat_policy: a jax.checkpoint_policies name.
@@ -185,6 +194,8 @@ class ModelConfig(_Replace):
             raise ValueError("config field centre_skip4=True: needs centre_skip=True (the stride-8 skip it joins)")
         if self.ground_b_gain <= 0:
             raise ValueError(f"config field ground_b_gain={self.ground_b_gain!r}: give a gain > 0")
+        if self.history_smoothing and not self.past_positions:
+            raise ValueError("config field history_smoothing=True: needs past_positions=True (the queue's past centres)")
         if self.ground_depth and not self.centre_head:
             raise ValueError("config field ground_depth=True: needs centre_head=True (its slots regress the contact)")
         if self.num_proposals and not (self.centre_head and 0 < self.num_proposals <= self.num_queries):

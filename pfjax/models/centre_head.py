@@ -173,7 +173,7 @@ class CentreHead(nn.Module):
     width: int = 64
     stride: int = 8
     ground_depth: bool = False
-    b_gain: float = 1.0          # log b = b_gain x the head's output (model.ground_b_gain)
+    b_gain: float = 50.0         # log b = b_gain x the head's output (model.ground_b_gain)
 
     @nn.compact
     def __call__(self, fmap, lidar2img, fine=None, fine4=None, ground=None, images=None):

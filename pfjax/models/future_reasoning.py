@@ -34,12 +34,13 @@ class MotionHead(nn.Module):
     dtype: Any = None                  # compute dtype of the decoder layers (pfjax.models.precision); the MLP: float32
 
     @nn.compact
-    def __call__(self, queue, queue_mask, train, t_pe=None):
+    def __call__(self, queue, queue_mask, train, t_pe=None, past_pe=0.0):
         """queue [Q, H, C_in] (detached), queue_mask [Q, H] -> motion [Q, fut_len, 2]. ``t_pe`` [H+F, C]:
-        the shared time embedding ("released"); None: this head's own."""
+        the shared time embedding ("released"); None: this head's own. ``past_pe`` [Q, H, C_in]: the entries'
+        past-position embedding (``model.past_positions``; not detached), added to the queue."""
         q, h, _ = queue.shape
         released = self.layout == "released"
-        queue = jax.lax.stop_gradient(queue)
+        queue = jax.lax.stop_gradient(queue) + past_pe
         mem = queue if released else nn.Dense(self.embed_dim, dtype=self.dtype, name="in_proj")(queue)
         if t_pe is None:
             t_pe = TimeEmbedding(self.embed_dim, name="time_pe")(

@@ -1,6 +1,8 @@
 """Past reasoning (paper §3.2, docs/METHOD.md §3): query refinement (cross-frame attention over
 each query's own query queue with a time embedding, then cross-object attention over all
-valid queries with the 3-D query embedding) and track refinement (new cls/reg MLPs).
+valid queries with the 3-D query embedding) and track refinement (new cls/reg MLPs); beyond the released code
+(``model.past_positions`` / ``history_smoothing``, docs/METHOD.md §9.10) the queue's past centres embedded into
+cross-frame attention, and the refined centre smoothed over them.
 
 ``layout`` is ``model.reasoning_layers``: "pfjax" (cross-frame = cross-attn + FFN, cross-object =
 self-attn + FFN) or "released" (the released code's PETR decoder layers, self-attn -> cross-attn -> FFN,
@@ -11,6 +13,7 @@ from __future__ import annotations
 from typing import Any
 
 import flax.linen as nn
+import jax
 import jax.numpy as jnp
 
 from pfjax.models.decoder import FFN, Attention, DecoderLayer
@@ -96,3 +99,44 @@ class TrackRefinement(nn.Module):
         logits = ClsHead(self.embed_dim, self.num_classes, self.eps, name="cls")(feat)
         reg = RegHead(self.embed_dim, layer_norm=True, eps=self.eps, zero_init=self.zero_init, name="reg")(feat)
         return logits, decode_box(reg, decoded_ref, self.pc_range)
+
+
+class PastPositionEmbedding(nn.Module):
+    """``model.past_positions``: each queue entry's displacement from the query's decoded centre and its age ->
+    an embedding added to the entry (keys and values of cross-frame attention, the motion head's memory).
+
+    disp [Q, H, 3] metres, age [Q, H] seconds -> [Q, H, C]; zero-initialised (the model starts as without it)."""
+    embed_dim: int
+
+    @nn.compact
+    def __call__(self, disp, age):
+        x = jnp.concatenate([disp / 4.0, jnp.linalg.norm(disp[..., :2], axis=-1, keepdims=True) / 4.0,
+                             age[..., None]], -1)                                    # [Q, H, 5], ~unit scale
+        x = nn.relu(nn.Dense(self.embed_dim, name="fc1")(x))
+        return nn.Dense(self.embed_dim, kernel_init=nn.initializers.zeros, name="fc2")(x)
+
+
+class HistorySmoothing(nn.Module):
+    """``model.history_smoothing``: the refined centre as a weighted mean of this frame's centre and the queue's
+    past centres, each carried forward to now by the refined velocity (a parked object's settles on the mean of
+    its history, a moving one's follows its steps).
+
+    centre [Q, 3] this frame's refined centre, velocity [Q, 2] m/s, feat [Q, C] the refined query; past_xyz
+    [Q, P, 3] metres, past_age [Q, P] s, past_mask [Q, P] -> (centre [Q, 3], weights [Q, P + 1], this frame's last).
+    A weight's logit comes from the entry's residual (carried centre - this frame's), its age and the query; the
+    last layer is zero-initialised, so the weights start equal over the real entries."""
+    hidden: int = 32
+
+    @nn.compact
+    def __call__(self, centre, velocity, feat, past_xyz, past_age, past_mask):
+        carried = jnp.asarray(past_xyz).at[..., :2].add(velocity[:, None] * past_age[..., None])   # [Q, P, 3]
+        resid = carried - centre[:, None]
+        x = jnp.concatenate([resid / 2.0, jnp.linalg.norm(resid[..., :2], axis=-1, keepdims=True) / 2.0,
+                             past_age[..., None]], -1)                                   # [Q, P, 5]
+        h = nn.Dense(self.hidden, name="entry")(x) + nn.Dense(self.hidden, name="query")(feat)[:, None]
+        logit = nn.Dense(1, kernel_init=nn.initializers.zeros, name="out")(nn.relu(h))[..., 0]   # [Q, P]
+        logit = jnp.concatenate([logit, jnp.zeros_like(logit[:, :1])], 1)                  # [Q, P + 1]
+        mask = jnp.concatenate([past_mask, jnp.ones_like(past_mask[:, :1])], 1)
+        w = jax.nn.softmax(jnp.where(mask, logit, -jnp.inf), axis=-1)
+        points = jnp.concatenate([carried, centre[:, None]], 1)                          # [Q, P + 1, 3]
+        return jnp.einsum("qp,qpd->qd", w, points), w

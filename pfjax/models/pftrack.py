@@ -19,7 +19,8 @@ from pfjax.models.centre_head import CentreHead, lift_proposals, read_out
 from pfjax.models.decoder import PETRDecoder
 from pfjax.models.future_reasoning import MotionHead
 from pfjax.models.heads import CENTRE, Aux2DHead, ClsHead, RegHead, box_ref, decode_box, denormalize_centre, normalize_centre
-from pfjax.models.past_reasoning import CrossFrameAttention, CrossObjectAttention, TrackRefinement
+from pfjax.models.past_reasoning import (CrossFrameAttention, CrossObjectAttention, HistorySmoothing,
+                                         PastPositionEmbedding, TrackRefinement)
 from pfjax.models.petr import MultiviewEmbedding, PositionEmbedding3D, QueryPositionEmbedding, TimeEmbedding
 from pfjax.models.point_sampling import PointSampling
 from pfjax.models.precision import compute_dtype, remat, to_float32
@@ -47,6 +48,9 @@ class FrameOutputs:
     dn_logits: jax.Array = None     # [L, D, 10] denoising queries (training with train.dn_queries), every layer
     dn_boxes: jax.Array = None      # [L, D, 10]
     keys: jax.Array = None          # [N h w, C] this frame's camera tokens (model.prev_frame_keys: the next frame's memory)
+    queue_xyz: jax.Array = None     # [Q, H, 3] model.past_positions: the queue entries' refined centres (m; current last,
+                                    # before history_smoothing: this frame's own), detached
+    queue_age: jax.Array = None     # [Q, H] their ages, s (current: 0)
 
     @property
     def scores(self):
@@ -93,6 +97,10 @@ class PFTrack(nn.Module):
         if c.query_refinement and c.cross_object:
             self.cross_object_attention = remat(CrossObjectAttention, rr, c.remat_policy, (4,))(
                 C, c.num_heads, c.ffn_dim, c.dropout, c.num_cross_object_layers, c.reasoning_layers, c.layer_norm_eps, dt)
+        if c.past_positions:
+            self.past_position_embedding = PastPositionEmbedding(C)
+        if c.history_smoothing:
+            self.history_smoothing = HistorySmoothing()
         if c.track_refinement:
             self.track_refinement = TrackRefinement(C, c.num_classes, tuple(c.pc_range), c.layer_norm_eps,
                                                     c.zero_box_init)
@@ -134,12 +142,14 @@ class PFTrack(nn.Module):
 
     def __call__(self, images, lidar2img, track_feat, track_ref, track_queue, track_queue_mask,
                  track_valid, train=False, dn_ref=None, dn_valid=None, prev_keys=None, prev_lidar2img=None,
-                 ground=None):
+                 ground=None, track_queue_xyz=None, track_queue_age=None):
         """images uint8 [N, H, W, 3], lidar2img [N, 4, 4]; track_* [K, ...] (sanitised by the
         caller: dead slots hold zeros); training's denoising queries (``train.dn_queries``) dn_ref
         [D, 3] normalised, dn_valid [D]; ``model.prev_frame_keys``: the previous frame's tokens prev_keys [N h w, C]
         and its cameras in this frame's LiDAR coordinates prev_lidar2img [N, 4, 4] (all zeros or None: no previous
-        frame); ground [4] this frame's ground plane (``model.ground_depth``) -> dict of FrameOutputs fields."""
+        frame); ground [4] this frame's ground plane (``model.ground_depth``); ``model.past_positions``: the queue
+        entries' centres track_queue_xyz [K, H, 3] (m) and ages track_queue_age [K, H] (s) -> dict of FrameOutputs
+        fields."""
         c = self.cfg
         pc = tuple(c.pc_range)
         M, K, C = c.num_queries, track_feat.shape[0], c.embed_dim
@@ -219,6 +229,16 @@ class PFTrack(nn.Module):
         prev = jnp.concatenate([jnp.zeros((M, hl - 1, C), x.dtype), track_queue[:, 1:]], 0)
         prev_mask = jnp.concatenate([jnp.zeros((M, hl - 1), bool), track_queue_mask[:, 1:]], 0)
         prev = jax.lax.stop_gradient(prev)
+        past_pe = 0.0
+        if c.past_positions:   # [Q, H-1] past centres and ages; their displacements from the decoded centre embedded
+            if track_queue_xyz is None:   # (no state: a queue without centres)
+                track_queue_xyz, track_queue_age = jnp.zeros((K, hl, 3)), jnp.zeros((K, hl))
+            prev_xyz = jnp.concatenate([jnp.zeros((M, hl - 1, 3)), track_queue_xyz[:, 1:]], 0)
+            prev_age = jnp.concatenate([jnp.zeros((M, hl - 1)), track_queue_age[:, 1:]], 0)
+            now = jax.lax.stop_gradient(boxes[-1][:, CENTRE]).astype(jnp.float32)            # [Q, 3]
+            disp = jnp.concatenate([prev_xyz - now[:, None], jnp.zeros((M + K, 1, 3))], 1)    # [Q, H, 3]
+            age = jnp.concatenate([prev_age, jnp.zeros((M + K, 1))], 1)
+            past_pe = self.past_position_embedding(disp, age).astype(prev.dtype)             # [Q, H, C]
         # Past reasoning: query refinement, then track refinement (§3).
         t_hist = t_all = None
         if c.reasoning_layers == "released" and (c.query_refinement and c.cross_frame or c.prediction):
@@ -226,7 +246,7 @@ class PFTrack(nn.Module):
             t_all = self.time_pe(jnp.linspace(0.0, 1.0, hl + c.fut_len))    # [H+F, C]
         f = decoded
         if c.query_refinement and c.cross_frame:
-            queue_in = jnp.concatenate([prev, decoded[:, None]], 1)
+            queue_in = jnp.concatenate([prev, decoded[:, None]], 1) + past_pe
             mask_in = jnp.concatenate([prev_mask, jnp.ones((M + K, 1), bool)], 1)
             f = self.cross_frame_attention(f, queue_in, mask_in, train, t_hist)
         if c.query_refinement and c.cross_object:
@@ -235,11 +255,16 @@ class PFTrack(nn.Module):
             r_logits, r_boxes = self.track_refinement(f, decoded_ref)
         else:
             r_logits, r_boxes = logits[-1], boxes[-1]
+        measured = r_boxes[:, CENTRE].astype(jnp.float32)   # [Q, 3] this frame's own refined centre
+        if c.history_smoothing:
+            centre, _ = self.history_smoothing(measured, r_boxes[:, 8:10].astype(jnp.float32), f, prev_xyz, prev_age,
+                                               prev_mask)
+            r_boxes = r_boxes.at[:, CENTRE].set(centre.astype(r_boxes.dtype))
         queue = jnp.concatenate([prev, jax.lax.stop_gradient(f)[:, None]], 1)
         queue_mask = jnp.concatenate([prev_mask, jnp.ones((M + K, 1), bool)], 1)
         # Future reasoning (§4).
         if c.prediction:
-            motion = self.motion_head(queue, queue_mask, train, t_all)
+            motion = self.motion_head(queue, queue_mask, train, t_all, past_pe)
         else:  # "Velo Prop": constant velocity of the refined box
             step = r_boxes[:, 8:10] * c.frame_dt
             motion = jnp.broadcast_to(step[:, None], (M + K, c.fut_len, 2))
@@ -250,6 +275,8 @@ class PFTrack(nn.Module):
             queue_mask=queue_mask, valid=valid,
             image_logits=image_logits, centre_out=centre_out,
             dn_logits=dn_logits, dn_boxes=dn_boxes, keys=frame_keys)
+        if c.past_positions:
+            out.update(queue_xyz=jnp.concatenate([prev_xyz, jax.lax.stop_gradient(measured)[:, None]], 1), queue_age=age)
         return out if self.dtype is None else to_float32(out)   # losses, matching, tracker state: float32
 
 
@@ -288,13 +315,15 @@ def image_branch(params, cfg, frame):
 
 
 def apply_model(params, cfg, frame, track_feat, track_ref, track_queue, track_queue_mask,
-                track_valid, *, train, rng=None, dn_ref=None, dn_valid=None, prev_keys=None, prev_lidar2img=None):
+                track_valid, *, train, rng=None, dn_ref=None, dn_valid=None, prev_keys=None, prev_lidar2img=None,
+                track_queue_xyz=None, track_queue_age=None):
     """Raw model call on arrays -> (FrameOutputs, aux)."""
     rngs = {"dropout": fast_key(rng)} if (train and rng is not None) else {}
     out = PFTrack(cfg.model, compute_dtype(cfg)).apply({"params": params}, frame["images"], frame["lidar2img"],
                                    track_feat, track_ref, track_queue, track_queue_mask,
                                    track_valid, train=train, rngs=rngs, dn_ref=dn_ref, dn_valid=dn_valid,
-                                   prev_keys=prev_keys, prev_lidar2img=prev_lidar2img, ground=frame.get("ground"))
+                                   prev_keys=prev_keys, prev_lidar2img=prev_lidar2img, ground=frame.get("ground"),
+                                   track_queue_xyz=track_queue_xyz, track_queue_age=track_queue_age)
     outputs = FrameOutputs(**out)
     aux = dict(num_valid=jnp.sum(outputs.valid))
     return outputs, aux
@@ -313,5 +342,10 @@ def frame_forward(params, cfg, state, frame, *, train, rng=None, dn_ref=None, dn
     ref = jnp.where(live[:, None], state.ref, 0.5)
     queue = jnp.where(live[:, None, None] & state.queue_mask[..., None], state.queue_feat, 0.0)
     qmask = live[:, None] & state.queue_mask
+    past = {}
+    if state.queue_xyz is not None:   # model.past_positions
+        past = dict(track_queue_xyz=jnp.where(qmask[..., None], state.queue_xyz, 0.0),
+                    track_queue_age=jnp.where(qmask, state.queue_age, 0.0))
     return apply_model(params, cfg, frame, feat, ref, queue, qmask, live, train=train, rng=rng,
-                       dn_ref=dn_ref, dn_valid=dn_valid, prev_keys=state.prev_keys, prev_lidar2img=state.prev_lidar2img)
+                       dn_ref=dn_ref, dn_valid=dn_valid, prev_keys=state.prev_keys, prev_lidar2img=state.prev_lidar2img,
+                       **past)

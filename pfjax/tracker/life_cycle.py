@@ -53,6 +53,9 @@ def write_tracks(state: TrackerState, outputs, source, *, new_track=None, extend
     ids = jnp.where(new_track & commit, new_ids, state.ids)
     live = commit | extend
     ids = jnp.where(live, ids, TrackerState.NO_TRACK)
+    if state.queue_xyz is not None:   # model.past_positions
+        state = state.replace(queue_xyz=pick(commit, sg(take(outputs.queue_xyz)), state.queue_xyz),
+                              queue_age=pick(commit, take(outputs.queue_age), state.queue_age))
     return state.replace(
         feat=pick(commit, take(outputs.features), state.feat),
         ref=pick(commit, take(outputs.refined_ref), state.ref),

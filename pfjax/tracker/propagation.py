@@ -6,7 +6,9 @@ In this order, for every slot (dead slots are moved too; nobody reads them):
  2. ego motion by ``frame['prev2cur']`` (frame t-1 LiDAR -> frame t LiDAR): reference point and
     box centre; with ``tracker.ego_rotate`` also yaw, velocity and the stored forecast;
  3. positional embeddings are recomputed by the next ``frame_forward`` from ``ref``; with
-    ``model.prev_frame_keys`` the kept cameras of frame t-1 are re-expressed from frame t's LiDAR frame.
+    ``model.prev_frame_keys`` the kept cameras of frame t-1 are re-expressed from frame t's LiDAR frame; with
+    ``model.past_positions`` the queue entries' centres move by the ego motion (not by the forecast: they are
+    where the object was) and age by the time between the frames.
 Training calls the same function; ``motion`` is stored detached, so gradients flow through
 ``ref`` (and ``feat``) only.
 """
@@ -49,6 +51,8 @@ def ego_motion(cfg, state, prev2cur):
     state = state.replace(ref=normalize_centre(ref_m, pc), box=box, motion=motion)
     if state.prev_lidar2img is not None:   # previous cameras: frame t LiDAR -> frame t-1 LiDAR -> image
         state = state.replace(prev_lidar2img=state.prev_lidar2img @ geometry.invert_transform(m, xp=jnp))
+    if state.queue_xyz is not None:        # [K, H, 3] past centres
+        state = state.replace(queue_xyz=geometry.transform_points(m, state.queue_xyz, xp=jnp))
     return state
 
 
@@ -64,4 +68,7 @@ def propagate(cfg, state, next_frame):
     """Propagate ``state`` (frame t-1 coordinates) into the frame ``next_frame`` (frame t)."""
     state = forecast_step(cfg, state)
     state = ego_motion(cfg, state, next_frame["prev2cur"])
-    return state.replace(timestamp=jnp.asarray(next_frame["timestamp"], jnp.float32))
+    timestamp = jnp.asarray(next_frame["timestamp"], jnp.float32)
+    if state.queue_age is not None:
+        state = state.replace(queue_age=jnp.where(state.queue_mask, state.queue_age + (timestamp - state.timestamp), 0.0))
+    return state.replace(timestamp=timestamp)

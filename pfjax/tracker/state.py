@@ -40,6 +40,10 @@ class TrackerState:
     # current LiDAR frame after propagation (all zeros: no frame yet)
     prev_keys: jax.Array = None        # [N h w, C]
     prev_lidar2img: jax.Array = None   # [N, 4, 4]
+    # model.past_positions (else None): each queue entry's refined centre, metres in the current LiDAR frame, and its
+    # age in seconds (0: this frame's)
+    queue_xyz: jax.Array = None        # [K, H, 3]
+    queue_age: jax.Array = None        # [K, H]
 
     @property
     def num_slots(self) -> int:
@@ -47,13 +51,15 @@ class TrackerState:
 
 
 def empty(num_slots: int, embed_dim: int, hist_len: int, fut_len: int, dtype=jnp.float32,
-          num_keys: int = 0, num_cameras: int = 0) -> TrackerState:
+          num_keys: int = 0, num_cameras: int = 0, past_positions: bool = False) -> TrackerState:
     """The one allocator: an empty state (no live track, ids -1, next id 0; num_keys > 0: room for a frame's
-    camera tokens, ``model.prev_frame_keys``)."""
+    camera tokens, ``model.prev_frame_keys``; past_positions: the queue entries' centres and ages)."""
     K, C, H, F = num_slots, embed_dim, hist_len, fut_len
     memory = {}
     if num_keys:
         memory = dict(prev_keys=jnp.zeros((num_keys, C), dtype), prev_lidar2img=jnp.zeros((num_cameras, 4, 4), jnp.float32))
+    if past_positions:
+        memory.update(queue_xyz=jnp.zeros((K, H, 3), jnp.float32), queue_age=jnp.zeros((K, H), jnp.float32))
     return TrackerState(
         feat=jnp.zeros((K, C), dtype), ref=jnp.full((K, 3), 0.5, dtype),
         box=jnp.zeros((K, 10), dtype), logits=jnp.full((K, 10), -10.0, dtype),
@@ -71,4 +77,5 @@ def init_state(cfg) -> TrackerState:
     """Empty state for a ``Config`` (a new scene: state and ids reset)."""
     m = cfg.model
     return empty(cfg.tracker.num_slots, m.embed_dim, m.hist_len, m.fut_len,
-                 num_keys=m.num_keys if m.prev_frame_keys else 0, num_cameras=m.num_cameras)
+                 num_keys=m.num_keys if m.prev_frame_keys else 0, num_cameras=m.num_cameras,
+                 past_positions=m.past_positions)
