@@ -167,8 +167,9 @@ def main(argv=None):
         print("  age:             " + " ".join(f"{a:5d}" for a in range(args.max_age)))
         print("  median distance: " + " ".join(f"{x:5.2f}" for x in r["distance"]))
         print("  within 2 m:      " + " ".join(f"{x:5.2f}" for x in r["within_2m"]))
-    annotated = {tok: {g.tracking_id: (*g.translation[:2], float(np.hypot(*g.velocity[:2]))) for g in boxes
-                       if np.all(np.isfinite(g.velocity[:2]))} for tok, boxes in every.items()}
+    speed = {a["token"]: float(np.hypot(*tables.box_velocity(a))) for tok in every for a in tables.anns[tok]}
+    annotated = {tok: {a["instance_token"]: (*a["translation"][:2], speed[a["token"]]) for a in tables.anns[tok]
+                       if np.isfinite(speed[a["token"]])} for tok in every}   # (the devkit's box velocity)
     parked = parked_report(tracks, annotated, tables.ego_translation)
     print(f"{args.results}: parked vehicles (car / truck / bus / trailer standing < 0.2 m/s), median xy distance (boxes)")
     for (age, rbin), r in parked.items():

@@ -1,7 +1,8 @@
-"""model.past_positions / model.history_smoothing (docs/METHOD.md §9.10): the query queue's past centres carried in
-the tracker state (moved by the ego motion, not by the forecast; aged by the frames' time), embedded into
-cross-frame attention and the motion head (zero-initialised: the model starts as without it), and the refined
-centre smoothed over them (starts as the mean of the carried history; learns to follow a walker)."""
+"""model.past_positions / history_smoothing / velocity_from_past (docs/METHOD.md §9.10): the query queue's past
+centres carried in the tracker state (moved by the ego motion, not by the forecast; aged by the frames' time), embedded
+into cross-frame attention and the motion head (zero-initialised: the model starts as without it), the refined centre
+smoothed over them (starts as the mean of the carried history; learns to follow a walker) and the refined velocity
+moved towards their least-squares slope (starts as the refined one; learns the walkers' from their steps)."""
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -9,10 +10,10 @@ import optax
 import pytest
 
 from pfjax import models, tracker
-from pfjax.models.past_reasoning import HistorySmoothing
+from pfjax.models.past_reasoning import HistorySmoothing, PastVelocity, past_slope
 from pftrack_helpers import random_frames, scan_equals_loop, tiny_cfg
 
-CFG = tiny_cfg(past_positions=True, history_smoothing=True)
+CFG = tiny_cfg(past_positions=True, history_smoothing=True, velocity_from_past=True)
 
 
 def frame_at(frames, t):
@@ -27,8 +28,8 @@ def test_state_keeps_centres_and_ages_only_with_the_option():
     off = tracker.init_state(tiny_cfg())
     assert off.queue_xyz is None and off.queue_age is None
     params = models.init(jax.random.PRNGKey(0), CFG)
-    assert {"past_position_embedding", "history_smoothing"} <= set(params)
-    assert not {"past_position_embedding", "history_smoothing"} & set(models.init(jax.random.PRNGKey(0), tiny_cfg()))
+    parts = {"past_position_embedding", "history_smoothing", "past_velocity"}
+    assert parts <= set(params) and not parts & set(models.init(jax.random.PRNGKey(0), tiny_cfg()))
 
 
 def test_ego_motion_moves_the_past_centres_the_forecast_does_not_and_they_age():
@@ -120,9 +121,67 @@ def test_smoothing_learns_to_follow_a_walker_whose_velocity_reads_zero():
     assert learned < 0.85 * min(start, own), (start, own, learned)
 
 
+def test_past_slope_is_the_least_squares_line_through_the_track():
+    """Against np.polyfit (float64) over each track's real centres; no past centre: 0 m/s."""
+    centre, _, _, past, age, mask = _smoothing_inputs(2, q=8, p=4)
+    v, rms, n = past_slope(jnp.asarray(centre), jnp.asarray(past), jnp.asarray(age), jnp.asarray(mask))
+    for q in range(8):
+        t = np.concatenate([-age[q][mask[q]], [0.0]]).astype(np.float64)
+        xy = np.concatenate([past[q][mask[q], :2], centre[q][None, :2]]).astype(np.float64)
+        assert n[q] == len(t)
+        if len(t) < 2:
+            np.testing.assert_array_equal(np.asarray(v[q]), 0.0)
+            continue
+        fit = np.polyfit(t, xy, 1)                                 # [2 (slope, intercept), 2 (x, y)]
+        np.testing.assert_allclose(np.asarray(v[q]), fit[0], rtol=1e-4, atol=1e-3)
+        want = np.sqrt(np.mean(np.sum((xy - (np.outer(t, fit[0]) + fit[1])) ** 2, -1)))
+        np.testing.assert_allclose(float(rms[q]), want, rtol=1e-3, atol=1e-3)
+
+
+def test_past_velocity_starts_at_the_refined_one_and_learns_the_walkers_from_their_steps():
+    """Half the objects walk at 1.5 m/s, all read 0 m/s, centres measured with 0.3 m of noise over 1.5 s: the gain
+    starts at 0 (the refined velocity), then learns to take the slope where it shows motion, not where it is noise."""
+    rng = np.random.default_rng(1)
+    n, p = 512, 3
+    walking = rng.random(n) < 0.5
+    heading = rng.uniform(0, 2 * np.pi, n)
+    v_true = np.where(walking, 1.5, 0.0)[:, None] * np.stack([np.cos(heading), np.sin(heading)], -1)
+    age = np.tile(np.array([1.5, 1.0, 0.5], np.float32), (n, 1))
+    past = np.zeros((n, p, 3))
+    past[..., :2] = -v_true[:, None] * age[..., None] + rng.normal(0, 0.3, (n, p, 2))
+    centre = np.zeros((n, 3))
+    centre[:, :2] = rng.normal(0, 0.3, (n, 2))
+    inputs = (jnp.asarray(centre, jnp.float32), jnp.zeros((n, 2)), jnp.zeros((n, 16)), jnp.asarray(past, jnp.float32),
+              jnp.asarray(age), jnp.ones((n, p), bool))
+    module = PastVelocity()
+    params = module.init(jax.random.PRNGKey(0), *inputs)
+    v0, gain = module.apply(params, *inputs)
+    assert float(jnp.abs(v0).max()) == 0.0 and float(jnp.abs(gain).max()) == 0.0
+
+    def loss(prm):
+        return jnp.abs(module.apply(prm, *inputs)[0] - v_true).sum(-1).mean()
+
+    tx = optax.adam(1e-2)
+    opt = tx.init(params)
+
+    @jax.jit
+    def step(prm, o):
+        updates, o = tx.update(jax.grad(loss)(prm), o, prm)
+        return optax.apply_updates(prm, updates), o
+
+    start = float(loss(params))
+    for _ in range(300):
+        params, opt = step(params, opt)
+    v, _ = module.apply(params, *inputs)
+    speed = np.linalg.norm(np.asarray(v), axis=-1)
+    assert float(loss(params)) < 0.6 * start, (start, float(loss(params)))
+    assert np.median(speed[walking]) > 1.0 and np.median(speed[~walking]) < 0.4
+
+
 def test_the_embedding_starts_at_zero_so_the_model_starts_as_without_it():
     """From the same parameters, a state with history: past_positions alone changes no output (its last layer is
-    zero); history_smoothing moves only the refined centres of the tracks that have a history."""
+    zero); history_smoothing moves only the refined centres of the tracks that have a history; velocity_from_past
+    (its gain zero) no velocity."""
     off_cfg, pe_cfg = tiny_cfg(), tiny_cfg(past_positions=True)
     params = models.init(jax.random.PRNGKey(2), CFG)
     frames = random_frames(CFG, 2, seed=4)
@@ -148,6 +207,7 @@ def test_the_embedding_starts_at_zero_so_the_model_starts_as_without_it():
     moved = np.abs(np.asarray(on.refined_boxes - off.refined_boxes)[:, [0, 1, 4]]).max(-1) > 1e-3
     assert moved[M:M + 5].all() and not moved[:M].any() and not moved[M + 5:].any()
     np.testing.assert_allclose(np.asarray(on.queue_xyz[:, -1]), np.asarray(off.refined_boxes[:, [0, 1, 4]]), atol=1e-5)
+    np.testing.assert_allclose(np.asarray(on.refined_boxes[:, 8:10]), np.asarray(off.refined_boxes[:, 8:10]), atol=1e-5)
 
 
 def test_scan_equals_loop_and_a_clip_trains_both_parts():
@@ -159,15 +219,16 @@ def test_scan_equals_loop_and_a_clip_trains_both_parts():
     params = models.init(jax.random.PRNGKey(1), CFG)
     scan_equals_loop(params, CFG, random_frames(CFG, 4, seed=1), "queue_xyz")
 
-    cfg = get_config("tiny_f3:past_positions=True,history_smoothing=True")
+    cfg = get_config("tiny_f3:past_positions=True,history_smoothing=True,velocity_from_past=True")
     clip = jax.tree.map(lambda x: x[0], make_sampler(cfg, [syn.scene(0)]).batch(0, batch_size=1, seed=0))
     params = jax.jit(lambda r: models.init(r, cfg))(jax.random.PRNGKey(0))
     grad = jax.jit(jax.grad(lambda p: S.clip_loss(p, cfg, clip, jax.random.key(0))[0]))(params)
-    for part in ("past_position_embedding", "history_smoothing"):
+    for part in ("past_position_embedding", "history_smoothing", "past_velocity"):
         g = np.concatenate([np.ravel(x) for x in jax.tree.leaves(grad[part])])
         assert np.isfinite(g).all() and np.abs(g).max() > 0, part
 
 
-def test_history_smoothing_needs_past_positions():
-    with pytest.raises(ValueError, match="history_smoothing=True: needs past_positions=True"):
-        tiny_cfg(history_smoothing=True)
+def test_history_smoothing_and_velocity_need_past_positions():
+    for name in ("history_smoothing", "velocity_from_past"):
+        with pytest.raises(ValueError, match=f"{name}=True: needs past_positions=True"):
+            tiny_cfg(**{name: True})

@@ -158,8 +158,11 @@ class ModelConfig(_Replace):
     # (zero-initialised). history_smoothing: the refined centre becomes a weighted mean of this frame's and the past
     # centres carried forward by the refined velocity, the weights learned from each one's residual and age (they
     # start equal: the mean of the track's history; StreamPETR / Sparse4D propagate instances, AB3DMOT smooths them).
+    # velocity_from_past: the refined velocity moves towards the least-squares slope of those centres by a learned
+    # gain (zero-initialised), before the smoothing carries the past centres by it.
     past_positions: bool = False
     history_smoothing: bool = False
+    velocity_from_past: bool = False
     # pfjax option (issue 48; pfjax.models.precision): jax.checkpoint around the named parts, any of "backbone"
     # (each backbone block), "decoder" (each decoder layer), "reasoning" (the past / future reasoning blocks),
     # "frames" (the training clip's scan body); () = off. remat_policy: a jax.checkpoint_policies name.
@@ -194,8 +197,9 @@ class ModelConfig(_Replace):
             raise ValueError("config field centre_skip4=True: needs centre_skip=True (the stride-8 skip it joins)")
         if self.ground_b_gain <= 0:
             raise ValueError(f"config field ground_b_gain={self.ground_b_gain!r}: give a gain > 0")
-        if self.history_smoothing and not self.past_positions:
-            raise ValueError("config field history_smoothing=True: needs past_positions=True (the queue's past centres)")
+        for name in ("history_smoothing", "velocity_from_past"):
+            if getattr(self, name) and not self.past_positions:
+                raise ValueError(f"config field {name}=True: needs past_positions=True (the queue's past centres)")
         if self.ground_depth and not self.centre_head:
             raise ValueError("config field ground_depth=True: needs centre_head=True (its slots regress the contact)")
         if self.num_proposals and not (self.centre_head and 0 < self.num_proposals <= self.num_queries):

@@ -140,3 +140,42 @@ class HistorySmoothing(nn.Module):
         w = jax.nn.softmax(jnp.where(mask, logit, -jnp.inf), axis=-1)
         points = jnp.concatenate([carried, centre[:, None]], 1)                          # [Q, P + 1, 3]
         return jnp.einsum("qp,qpd->qd", w, points), w
+
+
+def past_slope(centre, past_xyz, past_age, past_mask):
+    """The least-squares velocity through a track's centres: this frame's (age 0) and the queue's past ones.
+
+    centre [Q, 3], past_xyz [Q, P, 3] (this frame's LiDAR coordinates), past_age [Q, P] s, past_mask [Q, P] ->
+    (velocity [Q, 2] m/s (0 with no past centre), rms [Q] m of the line's residuals, points [Q])."""
+    t = jnp.concatenate([-past_age, jnp.zeros_like(past_age[:, :1])], 1)                      # [Q, P + 1]
+    p = jnp.concatenate([past_xyz[..., :2], centre[:, None, :2]], 1)                           # [Q, P + 1, 2]
+    m = jnp.concatenate([past_mask, jnp.ones_like(past_mask[:, :1])], 1).astype(p.dtype)
+    n = m.sum(1)
+    t_mean = (m * t).sum(1) / n
+    p_mean = (m[..., None] * p).sum(1) / n[:, None]
+    dt, dp = (t - t_mean[:, None]) * m, (p - p_mean[:, None]) * m[..., None]
+    stt = (dt * dt).sum(1)
+    velocity = (dt[..., None] * dp).sum(1) / jnp.maximum(stt, 1e-6)[:, None] * (n > 1)[:, None]
+    resid = dp - dt[..., None] * velocity[:, None]
+    return velocity, jnp.sqrt((m * (resid ** 2).sum(-1)).sum(1) / n), n
+
+
+class PastVelocity(nn.Module):
+    """``model.velocity_from_past``: the refined velocity moved towards the least-squares slope of the track's own
+    centres (``past_slope``) by a learned gain: v = v_refined + g (v_past - v_refined), g from the two velocities,
+    the line's residual, the number of centres and the refined query. g's layer is zero-initialised (the model
+    starts as without it) and the slope is read detached: the gain learns when a track's steps are its motion (a
+    walker) and when they are its boxes' noise (a parked car).
+
+    centre [Q, 3], velocity [Q, 2], feat [Q, C], past_xyz [Q, P, 3], past_age [Q, P], past_mask [Q, P] ->
+    (velocity [Q, 2], gain [Q])."""
+    hidden: int = 32
+
+    @nn.compact
+    def __call__(self, centre, velocity, feat, past_xyz, past_age, past_mask):
+        slope, rms, n = jax.lax.stop_gradient(past_slope(centre, jnp.asarray(past_xyz), past_age, past_mask))
+        x = jnp.concatenate([slope - velocity, jnp.linalg.norm(slope, axis=-1, keepdims=True),
+                             jnp.linalg.norm(velocity, axis=-1, keepdims=True), rms[:, None], n[:, None] / 3.0], -1)
+        h = nn.Dense(self.hidden, name="track")(x) + nn.Dense(self.hidden, name="query")(feat)
+        gain = nn.Dense(1, kernel_init=nn.initializers.zeros, name="out")(nn.relu(h))[:, 0] * (n > 1)   # [Q]
+        return velocity + gain[:, None] * (slope - velocity), gain

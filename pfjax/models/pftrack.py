@@ -20,7 +20,7 @@ from pfjax.models.decoder import PETRDecoder
 from pfjax.models.future_reasoning import MotionHead
 from pfjax.models.heads import CENTRE, Aux2DHead, ClsHead, RegHead, box_ref, decode_box, denormalize_centre, normalize_centre
 from pfjax.models.past_reasoning import (CrossFrameAttention, CrossObjectAttention, HistorySmoothing,
-                                         PastPositionEmbedding, TrackRefinement)
+                                         PastPositionEmbedding, PastVelocity, TrackRefinement)
 from pfjax.models.petr import MultiviewEmbedding, PositionEmbedding3D, QueryPositionEmbedding, TimeEmbedding
 from pfjax.models.point_sampling import PointSampling
 from pfjax.models.precision import compute_dtype, remat, to_float32
@@ -101,6 +101,8 @@ class PFTrack(nn.Module):
             self.past_position_embedding = PastPositionEmbedding(C)
         if c.history_smoothing:
             self.history_smoothing = HistorySmoothing()
+        if c.velocity_from_past:
+            self.past_velocity = PastVelocity()
         if c.track_refinement:
             self.track_refinement = TrackRefinement(C, c.num_classes, tuple(c.pc_range), c.layer_norm_eps,
                                                     c.zero_box_init)
@@ -256,6 +258,9 @@ class PFTrack(nn.Module):
         else:
             r_logits, r_boxes = logits[-1], boxes[-1]
         measured = r_boxes[:, CENTRE].astype(jnp.float32)   # [Q, 3] this frame's own refined centre
+        if c.velocity_from_past:
+            v, _ = self.past_velocity(measured, r_boxes[:, 8:10].astype(jnp.float32), f, prev_xyz, prev_age, prev_mask)
+            r_boxes = r_boxes.at[:, 8:10].set(v.astype(r_boxes.dtype))
         if c.history_smoothing:
             centre, _ = self.history_smoothing(measured, r_boxes[:, 8:10].astype(jnp.float32), f, prev_xyz, prev_age,
                                                prev_mask)
