@@ -9,7 +9,9 @@ For every track whose first box (score >= ``--min-score``) lies within 2 m of a 
   boxes of a track, global frame (1: the track moves with its object; 0: it stays where it was);
 * the object's median speed and the track boxes' median decoded speed on the same steps.
 
-Then the **parked vehicles** (issue 44): every box of a car / truck / bus / trailer track whose object is annotated
+Then the **decoded speeds** (issue 44): every box (score >= ``--min-score``) within 1.5 m of a same-class GT, by what
+that GT does (the devkit's box velocity): pedestrians walking (>= 0.5 m/s) and standing (< 0.2 m/s), cars parked
+(< 0.2 m/s) and moving; and the **parked vehicles** (issue 44): every box of a car / truck / bus / trailer track whose object is annotated
 there standing (GT speed < 0.2 m/s), its xy distance to the object by track age (< 4 / >= 4 frames since birth) and
 the object's range from the ego (0-20 / 20-50 m): a track that learns from its past settles closer as it ages.
 
@@ -136,6 +138,37 @@ def parked_report(tracks: dict, annotated: dict, ego: dict, young: int = 4, stan
     return {k: dict(median=float(np.median(errors[k])) if errors[k] else float("nan"), n=len(errors[k])) for k in keys}
 
 
+SPEED_GROUPS = (("pedestrian", "walking", 0.5, np.inf), ("pedestrian", "standing", 0.0, 0.2),
+                ("car", "parked", 0.0, 0.2), ("car", "moving", 0.5, np.inf))
+
+
+def speed_report(results: dict, annotated: dict, min_score: float = 0.3, radius: float = 1.5) -> dict:
+    """results: sample token -> track boxes; annotated: sample token -> [(class, x, y, speed m/s)] -> {(class, group):
+    dict(decoded=median decoded speed, gt=median GT speed, n)} for SPEED_GROUPS; each box is matched to the nearest
+    same-class GT within ``radius`` m."""
+    got = collections.defaultdict(list)
+    for tok, boxes in results.items():
+        for b in boxes:
+            if b["tracking_score"] < min_score:
+                continue
+            same = [g for g in annotated.get(tok, []) if g[0] == b["tracking_name"]]
+            if not same:
+                continue
+            d = np.hypot(*(np.array([g[1:3] for g in same]) - np.asarray(b["translation"][:2])).T)
+            if d.min() >= radius:
+                continue
+            speed = same[int(np.argmin(d))][3]
+            for cls, group, lo, hi in SPEED_GROUPS:
+                if cls == b["tracking_name"] and lo <= speed < hi:
+                    got[(cls, group)].append((float(np.hypot(*b.get("velocity", (0.0, 0.0))[:2])), speed))
+    out = {}
+    for cls, group, _, _ in SPEED_GROUPS:
+        a = np.array(got[(cls, group)]).reshape(-1, 2)
+        out[(cls, group)] = dict(decoded=float(np.median(a[:, 0])) if len(a) else float("nan"),
+                                 gt=float(np.median(a[:, 1])) if len(a) else float("nan"), n=len(a))
+    return out
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--results", required=True, help="tracking results JSON (pfjax track --out)")
@@ -171,6 +204,12 @@ def main(argv=None):
     annotated = {tok: {a["instance_token"]: (*a["translation"][:2], speed[a["token"]]) for a in tables.anns[tok]
                        if np.isfinite(speed[a["token"]])} for tok in every}   # (the devkit's box velocity)
     parked = parked_report(tracks, annotated, tables.ego_translation)
+    names = {g.tracking_id: g.name for boxes in every.values() for g in boxes}
+    speeds = speed_report(data, {tok: [(names[i], *v) for i, v in boxes.items() if i in names]
+                                 for tok, boxes in annotated.items()}, args.min_score)
+    print(f"{args.results}: decoded speed of the boxes within 1.5 m of a GT (score >= {args.min_score:g}), median")
+    for (cls, group), r in speeds.items():
+        print(f"  {cls} {group}: {r['decoded']:.2f} m/s (GT {r['gt']:.2f} m/s, {r['n']} boxes)")
     print(f"{args.results}: parked vehicles (car / truck / bus / trailer standing < 0.2 m/s), median xy distance (boxes)")
     for (age, rbin), r in parked.items():
         print(f"  track age {age:>3} frames, {rbin:>5} m: {r['median']:.2f} m ({r['n']})")

@@ -285,6 +285,23 @@ def test_track_drift_parked_vehicles_by_age_and_range():
     assert r[("<4", "0-20")]["n"] == 0 and np.isnan(r[("<4", "0-20")]["median"])
 
 
+def test_track_drift_decoded_speed_by_what_the_object_does():
+    """A walker (1.4 m/s) whose box decodes 0.1 m/s, a standing one decoding 0.3 m/s, a parked car decoding 0 and a box
+    2 m from any GT (unmatched) or below the score threshold: each counts in its group only."""
+    import track_drift
+
+    def box(x, v, name="pedestrian", score=0.9):
+        return dict(translation=[x, 0.0, 0.0], velocity=[v, 0.0], tracking_score=score, tracking_name=name)
+
+    results = {"s0": [box(0.2, 0.1), box(10.0, 0.3), box(20.0, 0.0, "car"), box(32.0, 5.0), box(0.0, 9.0, score=0.1)]}
+    annotated = {"s0": [("pedestrian", 0.0, 0.0, 1.4), ("pedestrian", 10.0, 0.0, 0.05), ("car", 20.0, 0.0, 0.0),
+                        ("pedestrian", 30.0, 0.0, 1.0)]}
+    r = track_drift.speed_report(results, annotated)
+    assert r[("pedestrian", "walking")] == dict(decoded=pytest.approx(0.1), gt=pytest.approx(1.4), n=1)
+    assert r[("pedestrian", "standing")] == dict(decoded=pytest.approx(0.3), gt=pytest.approx(0.05), n=1)
+    assert r[("car", "parked")]["n"] == 1 and r[("car", "moving")]["n"] == 0
+
+
 def test_over_seeds_gives_each_rows_mean_and_spread():
     rows = [dict(row="baseline", seed=0, variant="b", amota=0.30, ids=100.0, eval="-"),
             dict(row="baseline", seed=1, variant="b_s1", amota=0.34, ids=80.0, eval="-"),

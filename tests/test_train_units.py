@@ -141,6 +141,11 @@ def test_backbone_gets_a_tenth_of_the_lr():
     upd, _ = tx.update(grads, tx.init(params), params)
     np.testing.assert_allclose(upd["backbone"]["w"] / upd["head"]["w"], 0.1, rtol=1e-5)
     assert optim.param_labels(params) == {"backbone": {"w": "backbone"}, "head": {"w": "rest"}}
+    # the track-history parts take train.past_lr_mult of it
+    tx = optim.make_optimizer(t.replace(past_lr_mult=20.0), 100)
+    params = {"history_smoothing": {"w": jnp.ones(3)}, "head": {"w": jnp.ones(3)}}
+    upd, _ = tx.update(jax.tree.map(jnp.ones_like, params), tx.init(params), params)
+    np.testing.assert_allclose(upd["history_smoothing"]["w"] / upd["head"]["w"], 20.0, rtol=1e-5)
 
 
 def test_paper_f_tracker_stage_leaves_the_backbone_fixed():

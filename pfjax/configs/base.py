@@ -278,6 +278,9 @@ class TrainConfig(_Replace):
     lr: float = 2e-4
     weight_decay: float = 0.01
     backbone_lr_mult: float = 0.1
+    # the learning rate of the issue-44 parts (model.past_positions / history_smoothing / velocity_from_past:
+    # pfjax.train.optim.PAST_PARTS) x this: zero-initialised layers move ~lr a step under Adam, too slow at f3's 5e-5
+    past_lr_mult: float = 1.0
     warmup_steps: int = 500
     grad_clip: float = 35.0
     # Matching and losses (§6).

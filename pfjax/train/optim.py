@@ -5,7 +5,7 @@ branch is.
 
 ``make_optimizer(tcfg, total_steps)`` -> ``optax.GradientTransformation``. Parameters whose
 path contains ``backbone`` (the image backbone + neck) get ``backbone_lr_mult`` of the
-learning rate through ``optax.multi_transform``.
+learning rate through ``optax.multi_transform``, the track-history parts (``PAST_PARTS``) ``past_lr_mult`` of it.
 """
 from __future__ import annotations
 
@@ -22,15 +22,20 @@ def schedule(*, lr: float, warmup_steps: int, total_steps: int, final_ratio: flo
 
 # The image branch's top-level parameters (what ``train.image_only`` trains; pfjax.models.pftrack.image_branch).
 IMAGE_BRANCH = ("backbone", "input_proj", "centre_head")
+# The parts that read a track's past centres (model.past_positions, history_smoothing, velocity_from_past).
+PAST_PARTS = ("past_position_embedding", "history_smoothing", "past_velocity")
 
 
 def param_labels(params, backbone_key: str = "backbone", image_only: bool = False, freeze_image: bool = False):
-    """Pytree of 'backbone' | 'rest' labels, by whether a path names the backbone; with ``image_only``
-    every parameter outside IMAGE_BRANCH is 'frozen', with ``freeze_image`` every parameter inside it."""
+    """Pytree of 'backbone' | 'past' | 'rest' labels, by whether a path names the backbone or starts at one of
+    PAST_PARTS; with ``image_only`` every parameter outside IMAGE_BRANCH is 'frozen', with ``freeze_image`` every
+    parameter inside it."""
     def label(path, _):
         names = [str(getattr(k, "key", getattr(k, "name", getattr(k, "idx", k)))) for k in path]
         if (image_only and names[0] not in IMAGE_BRANCH) or (freeze_image and names[0] in IMAGE_BRANCH):
             return "frozen"
+        if names[0] in PAST_PARTS:
+            return "past"
         return "backbone" if any(backbone_key in n for n in names) else "rest"
     return jax.tree_util.tree_map_with_path(label, params)
 
@@ -40,7 +45,8 @@ def make_optimizer(tcfg, total_steps: int):
     def adamw(mult):
         return optax.adamw(schedule(lr=tcfg.lr * mult, warmup_steps=tcfg.warmup_steps,
                                     total_steps=total_steps), weight_decay=tcfg.weight_decay)
-    transforms = {"backbone": adamw(tcfg.backbone_lr_mult), "rest": adamw(1.0)}
+    transforms = {"backbone": adamw(tcfg.backbone_lr_mult), "rest": adamw(1.0),
+                  "past": adamw(getattr(tcfg, "past_lr_mult", 1.0))}
     image_only, freeze_image = getattr(tcfg, "image_only", False), getattr(tcfg, "freeze_image", False)
     if image_only or freeze_image:
         transforms["frozen"] = optax.set_to_zero()
