@@ -143,6 +143,27 @@ def test_recorded_name_reads_a_training_run_and_a_shipped_model(tmp_path):
     assert common.recorded_name(run) == "tiny_f3"
 
 
+def test_add_parts_keeps_the_trained_arrays_and_initialises_the_new_parts(tmp_path, capsys):
+    import add_parts
+    import jax
+    from flax.traverse_util import flatten_dict
+    from pfjax import models
+    from pfjax.configs import get_config
+    from pfjax.models.export import save_model
+    from pfjax.models.load import load_model
+
+    params = models.init(jax.random.PRNGKey(3), get_config("tiny"))
+    save_model(params, "tiny", tmp_path / "m")
+    assert add_parts.main(["--checkpoint", str(tmp_path / "m"), "--options", "past_positions=True,history_smoothing=True",
+                           "--out", str(tmp_path / "out")]) == 0
+    m = load_model(tmp_path / "out")
+    assert m.cfg.model.past_positions and m.cfg.model.history_smoothing
+    old, new = flatten_dict(jax.device_get(params)), flatten_dict(m.params)
+    assert all(np.array_equal(new[k], v) for k, v in old.items())
+    assert {k[0] for k in set(new) - set(old)} == {"past_position_embedding", "history_smoothing"}
+    assert m.info["fresh_parts"] and "arrays from" in capsys.readouterr().out
+
+
 def test_config_string_adds_overrides_to_a_name_with_or_without_its_own():
     assert common.config_string("f3", dict(max_age=3)) == "f3:max_age=3"
     assert common.config_string("f3:prediction=False", dict(total_steps=5)) == "f3:prediction=False,total_steps=5"

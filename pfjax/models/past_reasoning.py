@@ -1,8 +1,8 @@
 """Past reasoning (paper §3.2, docs/METHOD.md §3): query refinement (cross-frame attention over
 each query's own query queue with a time embedding, then cross-object attention over all
 valid queries with the 3-D query embedding) and track refinement (new cls/reg MLPs); beyond the released code
-(``model.past_positions`` / ``history_smoothing``, docs/METHOD.md §9.10) the queue's past centres embedded into
-cross-frame attention, and the refined centre smoothed over them.
+(``model.past_positions`` / ``history_smoothing`` / ``velocity_from_past``, docs/METHOD.md §9.10) the queue's past
+centres embedded into cross-frame attention, the refined centre smoothed over them and the velocity drawn from them.
 
 ``layout`` is ``model.reasoning_layers``: "pfjax" (cross-frame = cross-attn + FFN, cross-object =
 self-attn + FFN) or "released" (the released code's PETR decoder layers, self-attn -> cross-attn -> FFN,
