@@ -52,6 +52,21 @@ def test_ego_motion_moves_the_past_centres_the_forecast_does_not_and_they_age():
     np.testing.assert_allclose(np.asarray(moved.queue_age), np.where(mask, age + 0.75, 0.0), atol=1e-6)
 
 
+def _fit(loss, params, steps=300):
+    """``steps`` Adam steps (lr 1e-2) on ``loss(params)`` -> the params."""
+    tx = optax.adam(1e-2)
+    opt = tx.init(params)
+
+    @jax.jit
+    def step(prm, o):
+        updates, o = tx.update(jax.grad(loss)(prm), o, prm)
+        return optax.apply_updates(prm, updates), o
+
+    for _ in range(steps):
+        params, opt = step(params, opt)
+    return params
+
+
 def _smoothing_inputs(seed, q=6, p=3):
     rng = np.random.default_rng(seed)
     centre = rng.uniform(-20, 20, (q, 3)).astype(np.float32)
@@ -106,17 +121,8 @@ def test_smoothing_learns_to_follow_a_walker_whose_velocity_reads_zero():
         centre, _ = module.apply(prm, *inputs)
         return jnp.abs(centre[:, :2]).sum(-1).mean()   # L1 to the true centre (0)
 
-    tx = optax.adam(1e-2)
-    opt = tx.init(params)
-
-    @jax.jit
-    def step(prm, o):
-        updates, o = tx.update(jax.grad(loss)(prm), o, prm)
-        return optax.apply_updates(prm, updates), o
-
     start, own = float(loss(params)), float(jnp.abs(inputs[0][:, :2]).sum(-1).mean())
-    for _ in range(300):
-        params, opt = step(params, opt)
+    params = _fit(loss, params)
     learned = float(loss(params))
     assert learned < 0.85 * min(start, own), (start, own, learned)
 
@@ -161,17 +167,8 @@ def test_past_velocity_starts_at_the_refined_one_and_learns_the_walkers_from_the
     def loss(prm):
         return jnp.abs(module.apply(prm, *inputs)[0] - v_true).sum(-1).mean()
 
-    tx = optax.adam(1e-2)
-    opt = tx.init(params)
-
-    @jax.jit
-    def step(prm, o):
-        updates, o = tx.update(jax.grad(loss)(prm), o, prm)
-        return optax.apply_updates(prm, updates), o
-
     start = float(loss(params))
-    for _ in range(300):
-        params, opt = step(params, opt)
+    params = _fit(loss, params)
     v, _ = module.apply(params, *inputs)
     speed = np.linalg.norm(np.asarray(v), axis=-1)
     assert float(loss(params)) < 0.6 * start, (start, float(loss(params)))
